@@ -1,0 +1,1 @@
+"""The robot side: controllers (pure) and the robot process."""

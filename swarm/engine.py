@@ -1,0 +1,93 @@
+"""The in-process engine: the whole swarm in one process, lockstep semantics of DESIGN.md.
+
+At tick k every robot uses its tick-k readings (body frame, own heading) and its
+in-neighbours' tick-(k-1) broadcasts; the leader's "neighbour" is the virtual reference,
+whose (v_d, omega_d) at t_k arrive with the readings. Robots run one
+:class:`agents.controller.FormationController` (vectorised over all of them), the code a
+robot process runs for itself, then the world integrates [t_k, t_k+1).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from agents.controller import FormationController, gains_for
+from swarm.config import Config
+from swarm.metrics import rms, settling_time
+from swarm.recorder import Recorder
+from swarm.world_model import WorldModel
+
+
+@dataclass
+class RunResult:
+    """What a run leaves behind besides its log. Times in simulated seconds."""
+
+    t: np.ndarray  # (K,) t_k
+    rms: np.ndarray  # (K,) formation RMS at t_k
+    final_poses: np.ndarray  # (n, 3) after the last step
+    threshold: float
+    poses: np.ndarray | None = None  # (K, n, 3) when kept
+    interrupted: bool = False
+    counters: dict = field(default_factory=dict)
+
+    def summary(self) -> dict:
+        ticks = len(self.t)
+        return {
+            "ticks": ticks,
+            "simulated_s": round(float(ticks and self.t[-1] + (self.t[1] - self.t[0]
+                                                               if ticks > 1 else 0.0)), 9),
+            "final_rms": float(self.rms[-1]) if ticks else None,
+            "peak_rms": float(self.rms.max()) if ticks else None,
+            "settle_threshold": self.threshold,
+            "settling_time_s": settling_time(self.t, self.rms, self.threshold) if ticks else None,
+            "interrupted": self.interrupted,
+            **({"counters": self.counters} if self.counters else {}),
+        }
+
+
+def simulate(config: Config, recorder: Recorder | None = None, *, keep_poses: bool = False,
+             progress: Callable[[int, int], None] | None = None) -> RunResult:
+    """Run ``config`` for run.ticks ticks; record each tick if a recorder is given.
+
+    progress(k, total) is called every 100 ticks. A KeyboardInterrupt ends the run
+    early with ``interrupted=True`` (the caller still closes the recorder).
+    """
+    world = WorldModel(config)
+    g, n = world.graph, world.n
+    ctl = FormationController(g.dst, g.weight, g.offset, gains_for(config))
+    ticks = config.run.ticks
+    # what each robot broadcast last tick: v, omega, ref_v, ref_omega; row n = virtual
+    board = np.zeros((n + 1, 4))
+    t = np.arange(ticks) * config.run.dt_s
+    rms_series = np.zeros(ticks)
+    poses = np.zeros((ticks, n, 3)) if keep_poses else None
+    k = 0
+    interrupted = False
+    try:
+        for k in range(ticks):
+            v_d, w_d = world.reference_velocity()
+            heading, rel_pos, rel_heading = world.sense()
+            board[n] = (v_d, w_d, v_d, w_d)
+            nb = board[g.src]
+            out = ctl.step(heading, rel_pos, rel_heading, nb[:, 0], nb[:, 1], nb[:, 2], nb[:, 3])
+            errors = world.formation_errors()
+            rms_series[k] = rms(errors)
+            if poses is not None:
+                poses[k] = world.poses[:n]
+            if recorder is not None:
+                recorder.tick(k, world.poses, world.references(), out.v, out.omega, out,
+                              errors, rms_series[k])
+            world.advance(out.v, out.omega)
+            board[:n, 0], board[:n, 1] = out.v, out.omega
+            board[:n, 2], board[:n, 3] = out.ref_v, out.ref_omega
+            if progress is not None and k % 100 == 0:
+                progress(k, ticks)
+        k = ticks
+    except KeyboardInterrupt:
+        interrupted = True
+    return RunResult(t=t[:k], rms=rms_series[:k], final_poses=world.poses[:n].copy(),
+                     threshold=config.record.settle_threshold,
+                     poses=None if poses is None else poses[:k], interrupted=interrupted)

@@ -1,0 +1,20 @@
+"""Angles and small planar helpers shared by the world and the controllers (pure numpy)."""
+
+import numpy as np
+
+TWO_PI = 2.0 * np.pi
+
+
+def wrap(angle):
+    """Wrap angle(s) in rad into (-pi, pi]; works on floats and arrays."""
+    return angle - TWO_PI * np.ceil((angle - np.pi) / TWO_PI)
+
+
+def sinc(x):
+    """Unnormalised sinc: sin(x)/x with sinc(0) = 1."""
+    return np.sinc(np.asarray(x) / np.pi)
+
+
+def yaw_quaternion(theta):
+    """Quaternion (x, y, z, w) of a rotation by theta about +z."""
+    return 0.0, 0.0, float(np.sin(theta / 2.0)), float(np.cos(theta / 2.0))

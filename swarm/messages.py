@@ -1,0 +1,204 @@
+"""Wire messages: small versioned binary structs, one encode/decode pair.
+
+Every message is little-endian and starts with the same 8-byte header::
+
+    version (uint8) | kind (uint8) | tick (uint32) | sender (int16, -1 = world)
+
+followed by a fixed body per kind (``Sensor`` also has a variable list of
+readings). Floats are float64, so a round trip is exact; NaN is allowed
+everywhere a float travels.
+
+The encoding is canonical: ``decode`` accepts exactly the bytes that
+``encode`` produces, and raises :class:`MessageError` for anything else.
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+
+VERSION = 1
+"""Wire-format version, the first byte of every message."""
+
+WORLD = -1
+"""Sender id of the world process."""
+
+REFERENCE = -1
+"""``Reading.source`` of the virtual reference robot."""
+
+STOP = 1
+"""``Control.code``: stop the run and shut down."""
+
+KIND_SENSOR = 1
+KIND_BROADCAST = 2
+KIND_COMMAND = 3
+KIND_CONTROL = 4
+
+_HEADER = struct.Struct("<BBIh")  # version, kind, tick, sender
+_SENSOR = struct.Struct("<hdddH")  # robot, heading, v_d, omega_d, count
+_READING = struct.Struct("<hddd")  # source, rel_x, rel_y, rel_heading
+_BROADCAST = struct.Struct("<dddd")  # v, omega, ref_v, ref_omega
+_COMMAND = struct.Struct("<ddddddd")  # v, omega, rho, phi, alpha, theta_err, z
+_CONTROL = struct.Struct("<B")  # code
+
+
+class MessageError(ValueError):
+    """A payload that is not a valid message (or a message that cannot be encoded)."""
+
+
+class WrongVersion(MessageError):
+    """A payload whose version byte is not :data:`VERSION`."""
+
+
+@dataclass(frozen=True, slots=True)
+class Reading:
+    """What robot i measures of one neighbour, in robot i's body frame.
+
+    ``source``: neighbour id, or :data:`REFERENCE` for the virtual reference.
+    ``rel_x``, ``rel_y``: the neighbour's position in i's body frame (m).
+    ``rel_heading``: wrap(theta_j - theta_i) (rad).
+    """
+
+    source: int
+    rel_x: float
+    rel_y: float
+    rel_heading: float
+
+
+@dataclass(frozen=True, slots=True)
+class Sensor:
+    """World -> robot ``robot`` at ``tick``: everything the robot measures.
+
+    ``heading``: the robot's own compass heading (rad, world frame).
+    ``v_d``, ``omega_d``: the virtual reference's velocity (m/s, rad/s);
+    only meaningful for the leader, NaN otherwise.
+    """
+
+    tick: int
+    robot: int
+    heading: float
+    v_d: float
+    omega_d: float
+    neighbors: tuple[Reading, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class Broadcast:
+    """Robot ``sender`` -> its out-neighbours, stamped with its ``tick``.
+
+    ``v``, ``omega``: the velocity it applies (m/s, rad/s).
+    ``ref_v``, ``ref_omega``: its estimate of the reference velocity (m/s, rad/s).
+    """
+
+    tick: int
+    sender: int
+    v: float
+    omega: float
+    ref_v: float
+    ref_omega: float
+
+
+@dataclass(frozen=True, slots=True)
+class Command:
+    """Robot ``sender`` -> world: its command for ``tick`` and controller telemetry.
+
+    ``v``, ``omega``: commanded velocity (m/s, rad/s). ``rho`` (m), ``phi``,
+    ``alpha``, ``theta_err`` (rad) and ``z`` are logged, not used by the world.
+    """
+
+    tick: int
+    sender: int
+    v: float
+    omega: float
+    rho: float
+    phi: float
+    alpha: float
+    theta_err: float
+    z: float
+
+
+@dataclass(frozen=True, slots=True)
+class Control:
+    """World -> all robots: a run-control sentinel, e.g. ``code`` = :data:`STOP`."""
+
+    tick: int
+    code: int
+
+
+Message = Sensor | Broadcast | Command | Control
+
+
+def sender_of(msg: Message) -> int:
+    """The sender id a message carries in its header (:data:`WORLD` for the world's)."""
+    if isinstance(msg, (Broadcast, Command)):
+        return msg.sender
+    return WORLD
+
+
+def encode(msg: Message) -> bytes:
+    """Encode one message to bytes; raise MessageError if a field is out of range."""
+    try:
+        if isinstance(msg, Sensor):
+            parts = [
+                _HEADER.pack(VERSION, KIND_SENSOR, msg.tick, WORLD),
+                _SENSOR.pack(msg.robot, msg.heading, msg.v_d, msg.omega_d, len(msg.neighbors)),
+            ]
+            for r in msg.neighbors:
+                parts.append(_READING.pack(r.source, r.rel_x, r.rel_y, r.rel_heading))
+            return b"".join(parts)
+        if isinstance(msg, Broadcast):
+            head = _HEADER.pack(VERSION, KIND_BROADCAST, msg.tick, msg.sender)
+            return head + _BROADCAST.pack(msg.v, msg.omega, msg.ref_v, msg.ref_omega)
+        if isinstance(msg, Command):
+            head = _HEADER.pack(VERSION, KIND_COMMAND, msg.tick, msg.sender)
+            body = _COMMAND.pack(
+                msg.v, msg.omega, msg.rho, msg.phi, msg.alpha, msg.theta_err, msg.z
+            )
+            return head + body
+        if isinstance(msg, Control):
+            return _HEADER.pack(VERSION, KIND_CONTROL, msg.tick, WORLD) + _CONTROL.pack(msg.code)
+    except struct.error as exc:
+        raise MessageError(f"cannot encode {msg!r}: {exc}") from exc
+    raise MessageError(f"not a message: {type(msg).__name__}")
+
+
+def decode(data: bytes) -> Message:
+    """Decode bytes produced by :func:`encode`; raise MessageError for anything else."""
+    if len(data) < _HEADER.size:
+        raise MessageError(f"short message: {len(data)} bytes")
+    version, kind, tick, sender = _HEADER.unpack_from(data)
+    if version != VERSION:
+        raise WrongVersion(f"version {version}, expected {VERSION}")
+    body = memoryview(data)[_HEADER.size :]
+    if kind == KIND_SENSOR:
+        _expect_world(sender, kind)
+        if len(body) < _SENSOR.size:
+            raise MessageError("short sensor message")
+        robot, heading, v_d, omega_d, count = _SENSOR.unpack_from(body)
+        _expect_size(body, _SENSOR.size + count * _READING.size, kind)
+        neighbors = tuple(
+            Reading(*fields)
+            for fields in _READING.iter_unpack(body[_SENSOR.size :])
+        )
+        return Sensor(tick, robot, heading, v_d, omega_d, neighbors)
+    if kind == KIND_BROADCAST:
+        _expect_size(body, _BROADCAST.size, kind)
+        return Broadcast(tick, sender, *_BROADCAST.unpack(body))
+    if kind == KIND_COMMAND:
+        _expect_size(body, _COMMAND.size, kind)
+        return Command(tick, sender, *_COMMAND.unpack(body))
+    if kind == KIND_CONTROL:
+        _expect_world(sender, kind)
+        _expect_size(body, _CONTROL.size, kind)
+        return Control(tick, *_CONTROL.unpack(body))
+    raise MessageError(f"unknown kind {kind}")
+
+
+def _expect_size(body: memoryview, size: int, kind: int) -> None:
+    if len(body) != size:
+        raise MessageError(f"kind {kind}: body is {len(body)} bytes, expected {size}")
+
+
+def _expect_world(sender: int, kind: int) -> None:
+    if sender != WORLD:
+        raise MessageError(f"kind {kind} must come from the world, not sender {sender}")

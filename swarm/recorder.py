@@ -1,0 +1,212 @@
+"""The only MCAP writer: one file per run, Foxglove schemas, simulated-time stamps.
+
+Topics (log time = publish time = simulated time, ns from t = 0):
+- ``/tf``                      foxglove.FrameTransforms: world -> robot_<id>, world -> reference
+- ``/robots/<id>/pose``        foxglove.PoseInFrame (frame ``world``)
+- ``/reference/pose``          foxglove.PoseInFrame of the virtual leader (2)
+- ``/scene``                   foxglove.SceneUpdate: robots, their reference points (6),
+                               graph edges, trails; at ``record.scene_rate_hz``
+- ``/log``                     foxglove.Log: events (start, warnings, faults, end)
+- ``/robots/<id>/command``     JSON swarm.Command {v, omega}
+- ``/robots/<id>/telemetry``   JSON swarm.Telemetry {rho, phi, alpha, theta_err, z, v_bar, omega_bar}
+- ``/formation/error``         JSON swarm.FormationError {rms, errors[]} (errors in robot order)
+- ``/stats``                   JSON swarm.Stats: counters (transport, drops), when given
+Metadata records: ``config`` (the validated TOML as JSON), ``run`` (seed, engine,
+version, wall-clock start) and, at close, ``summary``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+import foxglove
+import numpy as np
+from foxglove import channels as fch
+from foxglove import messages as fm
+from foxglove.mcap import MCAPWriteOptions
+
+from swarm import __version__
+from swarm.config import Config
+from swarm.geometry import yaw_quaternion
+
+_NUMBER = {"type": "number"}
+_SCHEMAS = {
+    "swarm.Command": {"v": _NUMBER, "omega": _NUMBER},
+    "swarm.Telemetry": {k: _NUMBER for k in
+                        ("rho", "phi", "alpha", "theta_err", "z", "v_bar", "omega_bar")},
+    "swarm.FormationError": {"rms": _NUMBER, "errors": {"type": "array", "items": _NUMBER}},
+    "swarm.Stats": {"counters": {"type": "object"}},
+}
+TELEMETRY_FIELDS = tuple(_SCHEMAS["swarm.Telemetry"])
+LEVELS = {"debug": fm.LogLevel.Debug, "info": fm.LogLevel.Info,
+          "warning": fm.LogLevel.Warning, "error": fm.LogLevel.Error}
+_PALETTE = [(0.90, 0.30, 0.24), (0.20, 0.60, 0.86), (0.18, 0.80, 0.44), (0.95, 0.61, 0.07),
+            (0.61, 0.35, 0.71), (0.10, 0.74, 0.61), (0.91, 0.49, 0.13), (0.36, 0.43, 0.50)]
+
+
+def _json_schema(name: str) -> foxglove.Schema:
+    body = {"type": "object", "title": name, "properties": _SCHEMAS[name]}
+    return foxglove.Schema(name=name, encoding="jsonschema", data=json.dumps(body).encode())
+
+
+def _stamp(ns: int) -> fm.Timestamp:
+    return fm.Timestamp(sec=ns // 1_000_000_000, nsec=ns % 1_000_000_000)
+
+
+def _pose(x: float, y: float, theta: float) -> fm.Pose:
+    qx, qy, qz, qw = yaw_quaternion(theta)
+    return fm.Pose(position=fm.Vector3(x=x, y=y, z=0.0),
+                   orientation=fm.Quaternion(x=qx, y=qy, z=qz, w=qw))
+
+
+def _color(k: int, a: float = 1.0) -> fm.Color:
+    r, g, b = _PALETTE[k % len(_PALETTE)]
+    return fm.Color(r=r, g=g, b=b, a=a)
+
+
+class Recorder:
+    """Writes one run. Use as a context manager; close() finalises the file.
+
+    Call :meth:`tick` once per tick with the state at t_k (before integrating) and
+    :meth:`event` for log events. Nothing here reads a clock except the wall-clock
+    start in the ``run`` metadata.
+    """
+
+    def __init__(self, path: str | Path, config: Config, *, engine: str,
+                 extra_metadata: dict[str, str] | None = None):
+        self.path = Path(path)
+        self.config = config
+        self.ids = config.ids
+        self.n = len(self.ids)
+        self._dt_ns = int(round(config.run.dt_s * 1e9))
+        self._ctx = foxglove.Context()
+        self._writer = foxglove.open_mcap(
+            self.path, allow_overwrite=True, context=self._ctx,
+            writer_options=MCAPWriteOptions(compression_threads=0),
+        )
+        ctx = self._ctx
+        self._tf = fch.FrameTransformsChannel("/tf", context=ctx)
+        self._poses = [fch.PoseInFrameChannel(f"/robots/{i}/pose", context=ctx) for i in self.ids]
+        self._ref_pose = fch.PoseInFrameChannel("/reference/pose", context=ctx)
+        self._scene = fch.SceneUpdateChannel("/scene", context=ctx)
+        self._log = fch.LogChannel("/log", context=ctx)
+        cmd, tel = _json_schema("swarm.Command"), _json_schema("swarm.Telemetry")
+        self._cmd = [foxglove.Channel(f"/robots/{i}/command", schema=cmd,
+                                      message_encoding="json", context=ctx) for i in self.ids]
+        self._tel = [foxglove.Channel(f"/robots/{i}/telemetry", schema=tel,
+                                      message_encoding="json", context=ctx) for i in self.ids]
+        self._err = foxglove.Channel("/formation/error", schema=_json_schema(
+            "swarm.FormationError"), message_encoding="json", context=ctx)
+        self._stats = foxglove.Channel("/stats", schema=_json_schema("swarm.Stats"),
+                                       message_encoding="json", context=ctx)
+        rate = config.record.scene_rate_hz
+        self._scene_every = max(1, int(round(1.0 / (rate * config.run.dt_s))))
+        keep = max(2, int(round(config.record.trail_s * rate)) + 1)
+        self._trails = [deque(maxlen=keep) for _ in range(self.n + 1)]
+        g = config.graph()
+        self._edge_pairs = [(int(s), int(d)) for s, d in zip(g.src, g.dst, strict=True)]
+        self._writer.write_metadata("config", {
+            "name": config.name, "json": json.dumps(config.raw, sort_keys=True)})
+        run = {"seed": str(config.run.seed), "engine": engine, "version": __version__,
+               "dt_s": repr(config.run.dt_s), "robots": json.dumps(self.ids),
+               "wall_clock_start": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+        self._writer.write_metadata("run", {**run, **(extra_metadata or {})})
+        self.closed = False
+
+    # --------------------------------------------------------------- per tick
+    def tick(self, k: int, poses: np.ndarray, refs: np.ndarray, v, omega, telemetry,
+             errors: np.ndarray, rms_value: float) -> None:
+        """Record tick k. poses: (n+1, 3) robots then the virtual reference; refs: (n, 2)
+        reference points pbar_i; v, omega: (n,); telemetry: object with (n,) arrays named
+        as TELEMETRY_FIELDS; errors: (n,)."""
+        ns = k * self._dt_ns
+        stamp = _stamp(ns)
+        p = poses.tolist()
+        frames = [f"robot_{i}" for i in self.ids] + ["reference"]
+        self._tf.log(fm.FrameTransforms(transforms=[
+            fm.FrameTransform(timestamp=stamp, parent_frame_id="world", child_frame_id=f,
+                              translation=fm.Vector3(x=x, y=y, z=0.0),
+                              rotation=fm.Quaternion(**dict(zip("xyzw", yaw_quaternion(th),
+                                                                strict=True))))
+            for f, (x, y, th) in zip(frames, p, strict=True)]), log_time=ns)
+        for ch, (x, y, th) in zip(self._poses, p, strict=False):
+            ch.log(fm.PoseInFrame(timestamp=stamp, frame_id="world", pose=_pose(x, y, th)),
+                   log_time=ns)
+        self._ref_pose.log(fm.PoseInFrame(timestamp=stamp, frame_id="world",
+                                          pose=_pose(*p[self.n])), log_time=ns)
+        vs, ws = np.asarray(v).tolist(), np.asarray(omega).tolist()
+        tel = [np.asarray(getattr(telemetry, f)).tolist() for f in TELEMETRY_FIELDS]
+        for r in range(self.n):
+            self._cmd[r].log({"v": vs[r], "omega": ws[r]}, log_time=ns)
+            self._tel[r].log({f: col[r] for f, col in zip(TELEMETRY_FIELDS, tel, strict=True)},
+                             log_time=ns)
+        self._err.log({"rms": rms_value, "errors": errors.tolist()}, log_time=ns)
+        if k % self._scene_every == 0:
+            for trail, (x, y, _) in zip(self._trails, p, strict=True):
+                trail.append((x, y))
+            self._scene.log(self._scene_update(stamp, p, refs.tolist()), log_time=ns)
+
+    def _scene_update(self, stamp, p, refs) -> fm.SceneUpdate:
+        entities = []
+        for r, rid in enumerate(self.ids + ["reference"]):
+            x, y, th = p[r]
+            is_ref = rid == "reference"
+            color = fm.Color(r=0.6, g=0.6, b=0.6, a=0.8) if is_ref else _color(r)
+            name = "virtual leader" if is_ref else f"robot {rid}"
+            ent = fm.SceneEntity(
+                timestamp=stamp, frame_id="world", id=f"robot/{rid}" if not is_ref else "reference",
+                arrows=[fm.ArrowPrimitive(pose=_pose(x, y, th), shaft_length=0.35,
+                                          shaft_diameter=0.08, head_length=0.2,
+                                          head_diameter=0.22, color=color)],
+                texts=[fm.TextPrimitive(pose=_pose(x, y + 0.45, 0.0), billboard=True,
+                                        font_size=14.0, scale_invariant=True,
+                                        color=color, text=name)],
+                lines=[fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineStrip, thickness=0.03,
+                                        points=[fm.Point3(x=a, y=b, z=0.0)
+                                                for a, b in self._trails[r]],
+                                        color=fm.Color(r=color.r, g=color.g, b=color.b, a=0.5))],
+            )
+            if not is_ref:
+                ent.spheres = [fm.SpherePrimitive(
+                    pose=_pose(refs[r][0], refs[r][1], 0.0),
+                    size=fm.Vector3(x=0.15, y=0.15, z=0.15), color=_color(r, 0.5))]
+            entities.append(ent)
+        edge_points = []
+        for s, d in self._edge_pairs:
+            edge_points += [fm.Point3(x=p[s][0], y=p[s][1], z=0.0),
+                            fm.Point3(x=p[d][0], y=p[d][1], z=0.0)]
+        entities.append(fm.SceneEntity(
+            timestamp=stamp, frame_id="world", id="graph/edges",
+            lines=[fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineList, thickness=0.02,
+                                    points=edge_points,
+                                    color=fm.Color(r=0.8, g=0.8, b=0.8, a=0.6))]))
+        return fm.SceneUpdate(entities=entities)
+
+    # --------------------------------------------------------------- events
+    def event(self, k: int, level: str, message: str, name: str = "swarm") -> None:
+        """A log event at tick k (level: debug, info, warning, error)."""
+        ns = k * self._dt_ns
+        self._log.log(fm.Log(timestamp=_stamp(ns), level=LEVELS[level], message=message,
+                             name=name), log_time=ns)
+
+    def stats(self, k: int, counters: dict[str, Any]) -> None:
+        self._stats.log({"counters": counters}, log_time=k * self._dt_ns)
+
+    def close(self, summary: dict[str, Any] | None = None) -> None:
+        """Write the summary metadata and finalise the file (idempotent)."""
+        if self.closed:
+            return
+        self.closed = True
+        if summary is not None:
+            self._writer.write_metadata("summary", {k: json.dumps(v) for k, v in summary.items()})
+        self._writer.close()
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
