@@ -60,24 +60,30 @@ class Output:
 
 def regulation_law(rho, phi, alpha, theta_err, at_zero, k1, k2, lam2):
     """(12)-(13), switched to (16) where at_zero (rho = 0). Returns (v, omega)."""
-    v = np.where(at_zero, 0.0, -k1 * rho * np.cos(alpha))
-    w_move = -k2 * alpha - k1 * sinc(2 * alpha) * (alpha - lam2 * phi)
-    w_zero = -k2 * theta_err - k1 * sinc(2 * theta_err) * theta_err
-    return v, np.where(at_zero, w_zero, w_move)
+    v = -k1 * rho * np.cos(alpha)
+    w = -k2 * alpha - k1 * sinc(2 * alpha) * (alpha - lam2 * phi)
+    if at_zero.any():
+        v = np.where(at_zero, 0.0, v)
+        w = np.where(at_zero, -k2 * theta_err - k1 * sinc(2 * theta_err) * theta_err, w)
+    return v, w
 
 
 def tracking_law(rho, alpha, theta_err, at_zero, v_bar, w_bar, k1, k2):
     """(20)-(21), switched to (23) where at_zero. Returns (v, omega)."""
-    v = np.where(at_zero, v_bar, v_bar - k1 * rho * np.cos(alpha))
+    v = v_bar - k1 * rho * np.cos(alpha)
+    if at_zero.any():
+        v = np.where(at_zero, v_bar, v)
     return v, w_bar - k2 * theta_err
 
 
 def unified_law(rho, phi, alpha, theta_err, at_zero, v_bar, w_bar, z, k1, k2, lam2):
     """(25)-(26), switched to (27)-(28) where at_zero. Returns (v, omega)."""
-    v = np.where(at_zero, v_bar, v_bar - k1 * rho * np.cos(alpha))
-    w_move = -z * (k2 * alpha + k1 * sinc(2 * alpha) * (alpha - lam2 * phi))
-    w_zero = -z * k1 * sinc(2 * theta_err) * theta_err
-    return v, w_bar - k2 * theta_err + np.where(at_zero, w_zero, w_move)
+    v = v_bar - k1 * rho * np.cos(alpha)
+    w = -z * (k2 * alpha + k1 * sinc(2 * alpha) * (alpha - lam2 * phi))
+    if at_zero.any():
+        v = np.where(at_zero, v_bar, v)
+        w = np.where(at_zero, -z * k1 * sinc(2 * theta_err) * theta_err, w)
+    return v, w_bar - k2 * theta_err + w
 
 
 class FormationController:
@@ -86,6 +92,7 @@ class FormationController:
     owner: (E,) index 0..n-1 of the robot each edge belongs to, non-decreasing, every
     robot with at least one edge; weight: (E,) a_ij; offset: (E, 2) world-frame d_ij.
     State (kept between ticks): the continuous phi_i and z_i.
+    Planar vectors are complex numbers x + iy throughout (one op rotates a vector).
     """
 
     def __init__(self, owner, weight, offset, gains: Gains):
@@ -97,43 +104,43 @@ class FormationController:
         weight = np.asarray(weight, dtype=float)
         self._starts = np.flatnonzero(np.r_[True, np.diff(owner) > 0])
         self._owner = owner
-        self._norm = weight / np.add.reduceat(weight, self._starts)[owner]
-        self._offset = np.asarray(offset, dtype=float).reshape(-1, 2)
+        self._norm = (weight / np.add.reduceat(weight, self._starts)[owner])[:, None]
+        offset = np.asarray(offset, dtype=float).reshape(-1, 2)
+        self._offset = offset[:, 0] + 1j * offset[:, 1]
         self.gains = gains
         self.phi = np.zeros(self.n)
         self.phi_valid = np.zeros(self.n, dtype=bool)
         self.z = np.ones(self.n)
-        # (E, 8) work array: columns averaged by (6)/(7) in one reduceat per tick
-        self._cols = np.empty((len(owner), 8))
+        self._cols = np.empty((len(owner), 4), dtype=complex)  # averaged by (6)/(7)
 
-    def step(self, heading, rel_pos, rel_heading, nb_v, nb_omega, nb_ref_v, nb_ref_omega):
-        """One tick. heading: (n,) rad; rel_pos: (E, 2) body frame m; rel_heading,
-        nb_*: (E,). Returns an :class:`Output` and advances phi and z."""
+    def step(self, heading, rel_pos, rel_heading, nb) -> Output:
+        """One tick.
+
+        heading: (n,) own compass heading, rad; rel_pos: (E,) complex, in-neighbour's
+        position in the BODY frame, m; rel_heading: (E,) wrap(theta_j - theta_i), rad;
+        nb: (E, 4) what each in-neighbour broadcast: v, omega, ref_v, ref_omega.
+        Returns an :class:`Output` and advances phi and z.
+        """
         g = self.gains
-        c, s = np.cos(heading), np.sin(heading)
-        ce, se = c[self._owner], s[self._owner]
-        cols, w = self._cols, self._norm
-        # neighbour j relative to i plus d_ij, in world-aligned axes: (p_j + d_ij) - p_i
-        cols[:, 0] = (ce * rel_pos[:, 0] - se * rel_pos[:, 1] + self._offset[:, 0]) * w
-        cols[:, 1] = (se * rel_pos[:, 0] + ce * rel_pos[:, 1] + self._offset[:, 1]) * w
-        cols[:, 2] = np.sin(rel_heading) * w
-        cols[:, 3] = np.cos(rel_heading) * w
-        cols[:, 4] = nb_v * w
-        cols[:, 5] = nb_omega * w
-        cols[:, 6] = nb_ref_v * w
-        cols[:, 7] = nb_ref_omega * w
-        avg = np.add.reduceat(cols, self._starts, axis=0)
-        ex, ey = -avg[:, 0], -avg[:, 1]  # p_i - pbar_i, world-aligned axes
-        rho = np.hypot(ex, ey)
-        theta_err = wrap(-np.arctan2(avg[:, 2], avg[:, 3]))  # theta_i - thetabar_i (circ. mean)
-        v_bar, w_bar = avg[:, 4], avg[:, 5]
-        ref_v, ref_w = avg[:, 6], avg[:, 7]
+        cols = self._cols
+        # (p_j + d_ij) - p_i in world-aligned axes: rotate the body-frame reading by theta_i
+        cols[:, 0] = np.exp(1j * heading)[self._owner] * rel_pos + self._offset
+        cols[:, 1] = np.exp(1j * rel_heading)  # circular mean of headings
+        cols[:, 2] = nb[:, 0] + 1j * nb[:, 1]  # (v_j, omega_j) for (7)
+        cols[:, 3] = nb[:, 2] + 1j * nb[:, 3]  # reference-velocity estimates
+        avg = np.add.reduceat(cols * self._norm, self._starts, axis=0)
+        err = -avg[:, 0]  # p_i - pbar_i, world-aligned axes
+        rho = np.abs(err)
+        theta_err = wrap(-np.angle(avg[:, 1]))  # theta_i - thetabar_i
+        v_bar, w_bar = avg[:, 2].real, avg[:, 2].imag
+        ref_v, ref_w = avg[:, 3].real, avg[:, 3].imag
 
         at_zero = rho < g.rho_eps
         # phi = psi - thetabar = (psi - theta_i) + theta~, kept continuous along the trajectory
-        raw = wrap(np.arctan2(ey, ex) - heading + theta_err)
+        raw = wrap(np.angle(err) - heading + theta_err)
         phi = np.where(self.phi_valid, self.phi + wrap(raw - self.phi), raw)
-        phi = np.where(at_zero, 0.0, phi)
+        if at_zero.any():
+            phi = np.where(at_zero, 0.0, phi)
         alpha = theta_err - phi
         z = self.z
 
@@ -145,8 +152,8 @@ class FormationController:
             v, w_cmd = unified_law(rho, phi, alpha, theta_err, at_zero, v_bar, w_bar, z,
                                    g.k1, g.k2, g.lambda2)
 
-        drive_v, drive_w = (v_bar, w_bar) if g.z_source == "neighbors" else (ref_v, ref_w)
-        self.z = z * np.exp(-g.z_gain * (np.abs(drive_v) + np.abs(drive_w)) * g.dt_s)
+        drive = avg[:, 2] if g.z_source == "neighbors" else avg[:, 3]
+        self.z = z * np.exp(-g.z_gain * g.dt_s * (np.abs(drive.real) + np.abs(drive.imag)))
         self.phi, self.phi_valid = phi, ~at_zero
         return Output(v=v, omega=w_cmd, ref_v=ref_v, ref_omega=ref_w, rho=rho, phi=phi,
                       alpha=alpha, theta_err=theta_err, z=z, v_bar=v_bar, omega_bar=w_bar)

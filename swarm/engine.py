@@ -71,14 +71,14 @@ def simulate(config: Config, recorder: Recorder | None = None, *, keep_poses: bo
             v_d, w_d = world.reference_velocity()
             heading, rel_pos, rel_heading = world.sense()
             board[n] = (v_d, w_d, v_d, w_d)
-            nb = board[g.src]
-            out = ctl.step(heading, rel_pos, rel_heading, nb[:, 0], nb[:, 1], nb[:, 2], nb[:, 3])
-            errors = world.formation_errors()
+            out = ctl.step(heading, rel_pos, rel_heading, board[g.src])
+            refs = world.references()
+            errors = world.formation_errors(refs)
             rms_series[k] = rms(errors)
             if poses is not None:
                 poses[k] = world.poses[:n]
             if recorder is not None:
-                recorder.tick(k, world.poses, world.references(), out.v, out.omega, out,
+                recorder.tick(k, world.poses, refs, out.v, out.omega, out,
                               errors, rms_series[k])
             world.advance(out.v, out.omega)
             board[:n, 0], board[:n, 1] = out.v, out.omega

@@ -11,8 +11,9 @@ def wrap(angle):
 
 
 def sinc(x):
-    """Unnormalised sinc: sin(x)/x with sinc(0) = 1."""
-    return np.sinc(np.asarray(x) / np.pi)
+    """Unnormalised sinc: sin(x)/x with sinc(0) = 1 (arrays or floats)."""
+    x = np.asarray(x, dtype=float)
+    return np.divide(np.sin(x), x, out=np.ones_like(x), where=x != 0.0)
 
 
 def yaw_quaternion(theta):

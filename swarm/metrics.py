@@ -7,7 +7,8 @@ import numpy as np
 
 def rms(errors: np.ndarray) -> float:
     """RMS([e]_i) = sqrt(mean_i e_i^2) over all robots' position errors (leader included)."""
-    return float(np.sqrt(np.mean(np.square(errors))))
+    errors = np.asarray(errors, dtype=float)
+    return float(np.sqrt(np.dot(errors, errors) / errors.size))
 
 
 def settling_time(t: np.ndarray, rms_series: np.ndarray, threshold: float) -> float | None:

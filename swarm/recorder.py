@@ -63,9 +63,8 @@ def _pose(x: float, y: float, theta: float) -> fm.Pose:
                    orientation=fm.Quaternion(x=qx, y=qy, z=qz, w=qw))
 
 
-def _color(k: int, a: float = 1.0) -> fm.Color:
-    r, g, b = _PALETTE[k % len(_PALETTE)]
-    return fm.Color(r=r, g=g, b=b, a=a)
+def _color(rgb: tuple[float, float, float], a: float = 1.0) -> fm.Color:
+    return fm.Color(r=rgb[0], g=rgb[1], b=rgb[2], a=a)
 
 
 class Recorder:
@@ -155,10 +154,14 @@ class Recorder:
         for r, rid in enumerate(self.ids + ["reference"]):
             x, y, th = p[r]
             is_ref = rid == "reference"
-            color = fm.Color(r=0.6, g=0.6, b=0.6, a=0.8) if is_ref else _color(r)
+            rgb = (0.6, 0.6, 0.6) if is_ref else _PALETTE[r % len(_PALETTE)]
+            color = _color(rgb)
             name = "virtual leader" if is_ref else f"robot {rid}"
-            ent = fm.SceneEntity(
-                timestamp=stamp, frame_id="world", id=f"robot/{rid}" if not is_ref else "reference",
+            spheres = [] if is_ref else [fm.SpherePrimitive(
+                pose=_pose(refs[r][0], refs[r][1], 0.0),
+                size=fm.Vector3(x=0.15, y=0.15, z=0.15), color=_color(rgb, 0.5))]
+            entities.append(fm.SceneEntity(
+                timestamp=stamp, spheres=spheres, frame_id="world", id=f"robot/{rid}" if not is_ref else "reference",
                 arrows=[fm.ArrowPrimitive(pose=_pose(x, y, th), shaft_length=0.35,
                                           shaft_diameter=0.08, head_length=0.2,
                                           head_diameter=0.22, color=color)],
@@ -168,13 +171,8 @@ class Recorder:
                 lines=[fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineStrip, thickness=0.03,
                                         points=[fm.Point3(x=a, y=b, z=0.0)
                                                 for a, b in self._trails[r]],
-                                        color=fm.Color(r=color.r, g=color.g, b=color.b, a=0.5))],
-            )
-            if not is_ref:
-                ent.spheres = [fm.SpherePrimitive(
-                    pose=_pose(refs[r][0], refs[r][1], 0.0),
-                    size=fm.Vector3(x=0.15, y=0.15, z=0.15), color=_color(r, 0.5))]
-            entities.append(ent)
+                                        color=_color(rgb, 0.5))],
+            ))
         edge_points = []
         for s, d in self._edge_pairs:
             edge_points += [fm.Point3(x=p[s][0], y=p[s][1], z=0.0),

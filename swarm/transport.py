@@ -19,8 +19,8 @@ Rules this module follows (measured, see shared/DEPENDENCIES.md):
 from __future__ import annotations
 
 import json
+import os
 import re
-import secrets
 import socket
 import threading
 import time
@@ -85,7 +85,7 @@ def zenoh_config(
 
 def new_run_id() -> str:
     """A short random run id (8 hex digits)."""
-    return secrets.token_hex(4)
+    return os.urandom(4).hex()  # not `secrets`: it loads OpenSSL, ~4 MB per process
 
 
 @dataclass(frozen=True)

@@ -27,6 +27,7 @@ class WorldModel:
         g = self.graph
         self._starts = np.flatnonzero(np.r_[True, np.diff(g.dst) > 0])
         self._norm = g.weight / np.add.reduceat(g.weight, self._starts)[g.dst]
+        self._inputs = np.zeros((2, self.n + 1))  # (v, omega) of robots and the reference
 
     @property
     def t(self) -> float:
@@ -41,15 +42,16 @@ class WorldModel:
     def sense(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Every robot's readings at the current tick, edges in graph order.
 
-        Returns heading (n,) rad; rel_pos (E, 2): in-neighbour's position in the
-        receiving robot's BODY frame, m; rel_heading (E,) wrap(theta_j - theta_i).
+        Returns heading (n,) rad; rel_pos (E,) complex x + iy: the in-neighbour's
+        position in the receiving robot's BODY frame, m; rel_heading (E,)
+        wrap(theta_j - theta_i), rad.
         """
         g, p = self.graph, self.poses
-        own = p[g.dst]
-        d = p[g.src, :2] - own[:, :2]
-        c, s = np.cos(own[:, 2]), np.sin(own[:, 2])
-        rel = np.column_stack((c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]))
-        return p[: self.n, 2].copy(), rel, wrap(p[g.src, 2] - own[:, 2])
+        xy = p[:, 0] + 1j * p[:, 1]
+        theta = p[:, 2]
+        own = theta[g.dst]
+        rel = (xy[g.src] - xy[g.dst]) * np.exp(-1j * own)
+        return theta[: self.n].copy(), rel, wrap(theta[g.src] - own)
 
     def references(self) -> np.ndarray:
         """(n, 2) reference positions pbar_i of (6), world frame, from ground truth."""
@@ -57,12 +59,16 @@ class WorldModel:
         cols = (self.poses[g.src, :2] + g.offset) * self._norm[:, None]
         return np.add.reduceat(cols, self._starts, axis=0)
 
-    def formation_errors(self) -> np.ndarray:
+    def formation_errors(self, refs: np.ndarray | None = None) -> np.ndarray:
         """(n,) |p_i - pbar_i|: each robot's position error to its reference, m."""
-        return np.hypot(*(self.poses[: self.n, :2] - self.references()).T)
+        d = self.poses[: self.n, :2] - (self.references() if refs is None else refs)
+        return np.hypot(d[:, 0], d[:, 1])
 
     def advance(self, v: np.ndarray, omega: np.ndarray) -> None:
         """Integrate every robot and the reference over [t_k, t_k+1) and move to k+1."""
         v_d, w_d = self.reference_velocity()
-        self.poses = unicycle_step(self.poses, np.r_[v, v_d], np.r_[omega, w_d], self.dt)
+        u = self._inputs
+        u[0, : self.n], u[1, : self.n] = v, omega
+        u[0, self.n], u[1, self.n] = v_d, w_d
+        self.poses = unicycle_step(self.poses, u[0], u[1], self.dt)
         self.tick += 1

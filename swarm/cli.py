@@ -1,0 +1,252 @@
+"""The ``swarm`` command line."""
+
+from __future__ import annotations
+
+import csv
+import functools
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from swarm import __version__
+from swarm.errors import SwarmError
+
+app = typer.Typer(
+    help="Emulate a swarm of unicycle robots under a distributed formation controller.\n\n"
+    "Configs are TOML topology files (see configs/); logs are MCAP files that open in "
+    "Foxglove.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+ConfigArg = Annotated[Path, typer.Argument(help="Topology config (TOML).", show_default=False)]
+LogArg = Annotated[Path, typer.Argument(help="Run log (MCAP) written by simulate or run.",
+                                        show_default=False)]
+SetOpt = Annotated[list[str] | None, typer.Option(
+    "--set", help="Override a config key, validated like the file: dotted.key=value "
+    "(repeatable), e.g. --set controller.law=tracking --set robots.2.pose=[0,0,0].")]
+SeedOpt = Annotated[int | None, typer.Option(help="Random seed (overrides run.seed).")]
+
+
+def command(*args, **kwargs):
+    """app.command() that turns a SwarmError into one clean line and exit code 2."""
+
+    def wrap(fn):
+        @functools.wraps(fn)
+        def run(*a, **kw):
+            try:
+                return fn(*a, **kw)
+            except SwarmError as exc:
+                typer.echo(f"error: {exc}", err=True)
+                raise typer.Exit(2) from None
+
+        return app.command(*args, **kwargs)(run)
+
+    return wrap
+
+
+def _load(config: Path, sets: list[str] | None, seed: int | None = None):
+    from swarm.config import load_config
+
+    sets = list(sets or [])
+    if seed is not None:
+        sets.append(f"run.seed={seed}")
+    cfg = load_config(config, sets)
+    for w in cfg.warnings:
+        typer.echo(f"warning: {w}", err=True)
+    return cfg
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"swarm {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def main(
+    version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True,
+                                          help="Print the version and exit.")] = False,
+) -> None:
+    """Emulate a swarm of unicycle robots under a distributed formation controller."""
+
+
+@command()
+def validate(config: ConfigArg, set_: SetOpt = None) -> None:
+    """Check a config and print what it describes; exit 2 on any error."""
+    cfg = _load(config, set_)
+    depths = cfg.depths()
+    rate = None
+    from swarm.reference import mean_abs_rate
+
+    rate = mean_abs_rate(cfg.reference.omega_d)
+    case = cfg.assumption_case()
+    case_text = {
+        "A1": f"A1 (omega_d persistently exciting, mu1/T = {rate:.4g}): tracking"
+        if rate else "A1",
+        "A2": "A2 (v_d, omega_d in L1): regulation",
+        "neither": "neither case of Assumption 1",
+    }[case]
+    typer.echo(f"{cfg.name}: ok")
+    typer.echo(f"  robots      {len(cfg.robots)} (leader {cfg.leader_id})")
+    typer.echo(f"  edges       {len(cfg.edges)}; spanning tree depth {max(depths)}")
+    typer.echo(f"  reference   {case_text}")
+    typer.echo(f"  controller  {cfg.controller.law}, z_source {cfg.controller.z_source}, "
+               f"k1 {cfg.controller.k1:g}, k2 {cfg.controller.k2:g}, "
+               f"lambda2 {cfg.controller.lambda2:g}")
+    typer.echo(f"  run         {cfg.run.ticks} ticks of {cfg.run.dt_s:g} s "
+               f"({cfg.run.duration_s:g} s simulated), seed {cfg.run.seed}")
+
+
+class _Progress:
+    """A progress bar on stderr that appears only once a run has taken over a second."""
+
+    def __init__(self, total: int, dt: float, enabled: bool):
+        self.total, self.dt, self.enabled = total, dt, enabled
+        self.start = time.perf_counter()
+        self.bar = None
+        self.task = None
+
+    def __call__(self, k: int, total: int) -> None:
+        if not self.enabled:
+            return
+        elapsed = time.perf_counter() - self.start
+        if self.bar is None:
+            if elapsed < 1.0:
+                return
+            from rich.console import Console
+            from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+            self.bar = Progress(TextColumn("[bold]{task.description}"), BarColumn(),
+                                TextColumn("{task.fields[sim]}"), TimeRemainingColumn(),
+                                console=Console(stderr=True), transient=True)
+            self.task = self.bar.add_task("simulating", total=total, sim="")
+            self.bar.start()
+        rate = k / elapsed if elapsed > 0 else 0.0
+        self.bar.update(self.task, completed=k,
+                        sim=f"t = {k * self.dt:.1f} s, {rate:,.0f} ticks/s")
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.stop()
+
+
+def print_summary(summary: dict, out: Path, wall_s: float) -> None:
+    """The end-of-run summary shared by simulate and run."""
+    fmt = lambda v, unit="": "-" if v is None else f"{v:.4g}{unit}"  # noqa: E731
+    ticks = summary["ticks"]
+    rate = ticks / wall_s if wall_s > 0 else float("inf")
+    typer.echo(f"{'interrupted' if summary['interrupted'] else 'done'}: {ticks} ticks, "
+               f"{summary['simulated_s']:g} s simulated in {wall_s:.2f} s wall "
+               f"({rate:,.0f} ticks/s, {summary['simulated_s'] / max(wall_s, 1e-9):.1f}x "
+               "real time)")
+    typer.echo(f"  final RMS {fmt(summary['final_rms'], ' m')}, peak RMS "
+               f"{fmt(summary['peak_rms'], ' m')}, settling time (RMS < "
+               f"{summary['settle_threshold']:g} m) {fmt(summary['settling_time_s'], ' s')}")
+    for key, value in summary.get("counters", {}).items():
+        typer.echo(f"  {key}: {value}")
+    typer.echo(f"  log: {out}")
+
+
+@command()
+def simulate(
+    config: ConfigArg,
+    out: Annotated[Path, typer.Option("--out", "-o", help="MCAP log to write.")] = Path(
+        "run.mcap"),
+    set_: SetOpt = None,
+    seed: SeedOpt = None,
+    progress: Annotated[bool, typer.Option(help="Show a progress bar on runs over 1 s.")] = True,
+) -> None:
+    """Run a config in one process (the in-process engine) and write its MCAP log."""
+    from swarm.engine import simulate as run_engine
+    from swarm.recorder import Recorder
+
+    cfg = _load(config, set_, seed)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    bar = _Progress(cfg.run.ticks, cfg.run.dt_s, progress and sys.stderr.isatty())
+    start = time.perf_counter()
+    with Recorder(out, cfg, engine="inprocess") as rec:
+        rec.event(0, "info", f"simulate {cfg.name}: {len(cfg.robots)} robots, "
+                  f"{cfg.run.ticks} ticks, seed {cfg.run.seed}")
+        for w in cfg.warnings:
+            rec.event(0, "warning", w)
+        try:
+            result = run_engine(cfg, rec, progress=bar)
+        finally:
+            bar.close()
+        summary = result.summary()
+        rec.event(max(summary["ticks"] - 1, 0), "warning" if result.interrupted else "info",
+                  "interrupted" if result.interrupted else "run complete")
+        rec.close(summary)
+    print_summary(summary, out, time.perf_counter() - start)
+    if result.interrupted:
+        raise typer.Exit(130)
+
+
+@command()
+def inspect(
+    log: LogArg,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+    threshold: Annotated[float | None, typer.Option(
+        help="RMS (m) for the settling time; default: the run's record.settle_threshold.")
+    ] = None,
+) -> None:
+    """Summarise a log: topics, message counts, duration, final/peak RMS, settling time."""
+    from swarm.logfile import formation_report
+
+    report = formation_report(log, threshold)
+    if as_json:
+        typer.echo(json.dumps(report, indent=2))
+        return
+    fmt = lambda v, unit="": "-" if v is None else f"{v:.4g}{unit}"  # noqa: E731
+    typer.echo(f"{log}: {report['messages']} messages over {report['duration_s']:.3f} s "
+               f"(simulated), {len(report['robots'])} robots, engine {report['engine']}, "
+               f"seed {report['seed']}{'' if report['complete'] else ', INCOMPLETE run'}")
+    typer.echo(f"  final RMS {fmt(report['final_rms'], ' m')}, peak RMS "
+               f"{fmt(report['peak_rms'], ' m')}, settling time (RMS < "
+               f"{report['settle_threshold']:g} m) {fmt(report['settling_time_s'], ' s')}")
+    width = max(len(t) for t in report["topics"])
+    for topic, count in report["topics"].items():
+        typer.echo(f"  {topic:<{width}}  {count}")
+
+
+@command()
+def export(
+    log: LogArg,
+    out: Annotated[Path, typer.Option("--out", "-o", help="Directory for the CSV files.")],
+) -> None:
+    """Write poses.csv (t,robot,x,y,theta,v,omega) and formation.csv (t,rms) from a log."""
+    from swarm.logfile import read_formation, read_info, read_poses, robot_ids
+
+    ids = robot_ids(read_info(log))
+    poses = read_poses(log, ids)
+    t, rms, _ = read_formation(log)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = sorted((r[0], rid, *r[1:]) for rid in ids for r in poses[rid])
+    with (out / "poses.csv").open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["t", "robot", "x", "y", "theta", "v", "omega"])
+        w.writerows([f"{r[0]:.9g}", r[1], *(repr(float(x)) for x in r[2:])] for r in rows)
+    with (out / "formation.csv").open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["t", "rms"])
+        w.writerows([f"{a:.9g}", repr(float(b))] for a, b in zip(t, rms, strict=True))
+    typer.echo(f"wrote {out / 'poses.csv'} ({len(rows)} rows) and {out / 'formation.csv'} "
+               f"({len(t)} rows)")
+
+
+@command()
+def plot(
+    log: LogArg,
+    out: Annotated[Path, typer.Option("--out", "-o", help="PNG to write.")],
+    title: Annotated[str | None, typer.Option(help="Figure title (default: log name).")] = None,
+) -> None:
+    """Plot paths in the plane and the RMS error against time (like the paper's Figs. 4-5)."""
+    from swarm.plotting import plot_log
+
+    typer.echo(f"wrote {plot_log(log, out, title)}")

@@ -1,0 +1,170 @@
+"""Reading run logs back with the ``mcap`` reader (inspect, export, plot, tests)."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
+
+from swarm.errors import LogError
+from swarm.geometry import wrap
+from swarm.metrics import settling_time
+
+
+def _reader(f):
+    try:
+        return make_reader(f, decoder_factories=[DecoderFactory()])
+    except (McapError, ValueError) as exc:
+        raise LogError(f"{f.name}: not a readable MCAP file: {exc}") from None
+
+
+def _open(path: str | Path):
+    path = Path(path)
+    try:
+        return path.open("rb")
+    except OSError as exc:
+        raise LogError(f"{path}: cannot open: {exc.strerror or exc}") from None
+
+
+@dataclass
+class LogInfo:
+    """What ``swarm inspect`` shows, without the formation metrics."""
+
+    path: str
+    topics: dict[str, int]  # topic -> message count
+    schemas: dict[str, str]  # topic -> schema name
+    start_s: float
+    end_s: float
+    metadata: dict[str, dict[str, str]]
+
+    @property
+    def duration_s(self) -> float:
+        return self.end_s - self.start_s
+
+
+def read_info(path: str | Path) -> LogInfo:
+    """Topics, counts, time span and metadata of a log (from its summary, or by a scan)."""
+    with _open(path) as f:
+        reader = _reader(f)
+        try:
+            summary = reader.get_summary()
+        except (McapError, ValueError, EOFError):
+            summary = None
+        metadata = {}
+        try:
+            for m in reader.iter_metadata():
+                metadata[m.name] = dict(m.metadata)
+        except (McapError, ValueError, EOFError):
+            pass
+        if summary is not None and summary.statistics is not None:
+            st = summary.statistics
+            counts = {summary.channels[c].topic: n for c, n in st.channel_message_counts.items()}
+            schemas = {ch.topic: summary.schemas[ch.schema_id].name
+                       for ch in summary.channels.values() if ch.schema_id in summary.schemas}
+            return LogInfo(str(path), dict(sorted(counts.items())), schemas,
+                           st.message_start_time / 1e9, st.message_end_time / 1e9, metadata)
+    # no summary (an interrupted writer): count by scanning
+    counts: dict[str, int] = {}
+    schemas: dict[str, str] = {}
+    t0, t1 = None, 0
+    for schema, channel, message in _iter(path, None):
+        counts[channel.topic] = counts.get(channel.topic, 0) + 1
+        schemas[channel.topic] = schema.name if schema else ""
+        t0 = message.log_time if t0 is None else min(t0, message.log_time)
+        t1 = max(t1, message.log_time)
+    return LogInfo(str(path), dict(sorted(counts.items())), schemas, (t0 or 0) / 1e9, t1 / 1e9,
+                   metadata)
+
+
+def _iter(path, topics):
+    with _open(path) as f:
+        reader = _reader(f)
+        try:
+            yield from reader.iter_messages(topics=topics, log_time_order=False)
+        except (McapError, ValueError, EOFError) as exc:
+            raise LogError(f"{path}: damaged MCAP file: {exc}") from None
+
+
+def iter_json(path: str | Path, topics: list[str]):
+    """Yield (topic, log_time_s, dict) for JSON topics, in file order."""
+    for _, channel, message in _iter(path, topics):
+        yield channel.topic, message.log_time / 1e9, json.loads(message.data)
+
+
+def iter_protobuf(path: str | Path, topics: list[str]):
+    """Yield (topic, log_time_s, decoded protobuf message) for Foxglove-schema topics."""
+    with _open(path) as f:
+        reader = _reader(f)
+        try:
+            for _, channel, message, decoded in reader.iter_decoded_messages(
+                    topics=topics, log_time_order=False):
+                yield channel.topic, message.log_time / 1e9, decoded
+        except (McapError, ValueError, EOFError) as exc:
+            raise LogError(f"{path}: damaged MCAP file: {exc}") from None
+
+
+def robot_ids(info: LogInfo) -> list[int]:
+    if "run" in info.metadata and "robots" in info.metadata["run"]:
+        return json.loads(info.metadata["run"]["robots"])
+    ids = {int(t.split("/")[2]) for t in info.topics if t.startswith("/robots/")}
+    return sorted(ids)
+
+
+def read_formation(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(t (K,), rms (K,), errors (K, n)) from /formation/error."""
+    t, r, e = [], [], []
+    for _, ts, msg in iter_json(path, ["/formation/error"]):
+        t.append(ts)
+        r.append(msg["rms"])
+        e.append(msg["errors"])
+    if not t:
+        raise LogError(f"{path}: no /formation/error messages; is this a swarm log?")
+    return np.array(t), np.array(r), np.array(e)
+
+
+def read_poses(path: str | Path, ids: list[int]) -> dict[int, np.ndarray]:
+    """Robot id -> (K, 6) rows t, x, y, theta, v, omega (theta wrapped into (-pi, pi])."""
+    pose_topic = {f"/robots/{i}/pose": i for i in ids}
+    cmd_topic = {f"/robots/{i}/command": i for i in ids}
+    poses: dict[int, dict[float, list[float]]] = {i: {} for i in ids}
+    for topic, ts, msg in iter_protobuf(path, list(pose_topic)):
+        q = msg.pose.orientation
+        theta = float(wrap(2.0 * np.arctan2(q.z, q.w)))
+        poses[pose_topic[topic]][ts] = [ts, msg.pose.position.x, msg.pose.position.y, theta,
+                                        np.nan, np.nan]
+    for topic, ts, msg in iter_json(path, list(cmd_topic)):
+        row = poses[cmd_topic[topic]].get(ts)
+        if row is not None:
+            row[4], row[5] = msg["v"], msg["omega"]
+    return {i: np.array(sorted(rows.values())).reshape(-1, 6) for i, rows in poses.items()}
+
+
+def formation_report(path: str | Path, threshold: float | None = None) -> dict[str, Any]:
+    """Everything ``swarm inspect`` prints, as a JSON-ready dict."""
+    info = read_info(path)
+    t, r, _ = read_formation(path)
+    if threshold is None:
+        cfg = json.loads(info.metadata.get("config", {}).get("json", "{}"))
+        threshold = float(cfg.get("record", {}).get("settle_threshold", 0.05))
+    summary = {k: json.loads(v) for k, v in info.metadata.get("summary", {}).items()}
+    return {
+        "path": info.path,
+        "topics": info.topics,
+        "messages": sum(info.topics.values()),
+        "duration_s": round(info.duration_s, 9),
+        "robots": robot_ids(info),
+        "engine": info.metadata.get("run", {}).get("engine"),
+        "seed": info.metadata.get("run", {}).get("seed"),
+        "final_rms": float(r[-1]),
+        "peak_rms": float(r.max()),
+        "settle_threshold": threshold,
+        "settling_time_s": settling_time(t, r, threshold),
+        "complete": bool(summary) and not summary.get("interrupted", False),
+        "summary": summary,
+    }
