@@ -1,8 +1,5 @@
 """Swarm emulator for distributed formation control of unicycle robots."""
 
-from importlib.metadata import PackageNotFoundError, version
-
-try:
-    __version__ = version("swarm-emulator")
-except PackageNotFoundError:  # running from a source tree without install
-    __version__ = "0.0.0+unknown"
+# A literal, not importlib.metadata: reading package metadata costs ~5 MB and 20 ms in
+# every robot process. pyproject.toml takes the version from here.
+__version__ = "0.1.0"

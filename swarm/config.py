@@ -196,7 +196,8 @@ class _Checker:
         kind = "an integer" if integer else "a number"
         ok_type = isinstance(value, int) if integer else isinstance(value, (int, float))
         if isinstance(value, bool) or not ok_type:
-            self.err(where, f"found {_show(value)}, expected {kind}")
+            shown = repr(value) if isinstance(value, float) else _show(value)  # 0.0, not 0
+            self.err(where, f"found {shown}, expected {kind}")
             return None
         if not math.isfinite(value):
             self.err(where, f"found {_show(value)}, expected a finite number")
@@ -271,11 +272,15 @@ def _signal(c: _Checker, value: Any, where: str) -> Signal | None:
     if t is None:
         return None
     if kind == "piecewise":
-        times = c.array(t["times"], _join(where, "times"))
-        values = c.array(t["values"], _join(where, "values"))
+        for key in ("times", "values"):
+            if t[key] is not None and not isinstance(t[key], list):
+                c.err(_join(where, key), f"found {_show(t[key])}, expected a list of numbers")
+                t[key] = None
+        if t["times"] is None or t["values"] is None:  # missing or wrong: already reported
+            return None
         times = [c.number(x, f"{where}.times[{k}]", low=0.0, strict=False)
-                 for k, x in enumerate(times)]
-        values = [c.number(x, f"{where}.values[{k}]") for k, x in enumerate(values)]
+                 for k, x in enumerate(t["times"])]
+        values = [c.number(x, f"{where}.values[{k}]") for k, x in enumerate(t["values"])]
         if None in times or None in values or not times:
             if not times:
                 c.err(_join(where, "times"), "found an empty list, expected at least one time")
@@ -346,13 +351,14 @@ def _build(data: dict[str, Any], name: str) -> Config:
         rid = c.number(t["id"], f"{where}.id", low=0, strict=False, integer=True)
         pose = c.vector(t["pose"], f"{where}.pose", 3)
         gains = {g: c.positive(t[g], f"{where}.{g}") for g in ("k1", "k2", "lambda2")}
-        if rid is None or pose is None:
+        if rid is None:
             continue
         if rid in seen:
             c.err(f"{where}.id", f"duplicate id {rid} (already robots[{seen[rid]}].id)")
             continue
         seen[rid] = k
-        robots.append(RobotSpec(id=rid, pose=pose, **gains))
+        # a bad pose is already reported: keep the id so edges to it are not reported too
+        robots.append(RobotSpec(id=rid, pose=pose or (0.0, 0.0, 0.0), **gains))
     if not robots and isinstance(top.get("robots"), list):
         c.err("robots", "found no robots, expected at least one [[robots]] table")
     ids = [r.id for r in robots]
@@ -382,10 +388,12 @@ def _build(data: dict[str, Any], name: str) -> Config:
         if (src, dst) in pairs:
             c.err(where, f"duplicate edge {src} -> {dst} (already edges[{pairs[(src, dst)]}])")
             bad = True
-        if bad or None in (src, dst, weight, offset):
+        if bad or None in (src, dst):
             continue
         pairs[(src, dst)] = k
-        edges.append(EdgeSpec(source=src, target=dst, weight=weight, offset=offset))
+        # a bad weight or offset is already reported: keep the edge for the graph checks
+        edges.append(EdgeSpec(source=src, target=dst, weight=weight or 1.0,
+                              offset=offset or (0.0, 0.0)))
 
     # leader and spanning tree
     targets = {e.target for e in edges}

@@ -17,6 +17,8 @@ from __future__ import annotations
 import struct
 from dataclasses import dataclass
 
+from swarm.errors import SwarmError
+
 VERSION = 1
 """Wire-format version, the first byte of every message."""
 
@@ -36,13 +38,13 @@ KIND_CONTROL = 4
 
 _HEADER = struct.Struct("<BBIh")  # version, kind, tick, sender
 _SENSOR = struct.Struct("<hdddH")  # robot, heading, v_d, omega_d, count
-_READING = struct.Struct("<hddd")  # source, rel_x, rel_y, rel_heading
+_READING = struct.Struct("<hdddB")  # source, rel_x, rel_y, rel_heading, held
 _BROADCAST = struct.Struct("<dddd")  # v, omega, ref_v, ref_omega
-_COMMAND = struct.Struct("<ddddddd")  # v, omega, rho, phi, alpha, theta_err, z
+_COMMAND = struct.Struct("<dddddddddI")  # v, omega, telemetry (7), dropped
 _CONTROL = struct.Struct("<B")  # code
 
 
-class MessageError(ValueError):
+class MessageError(SwarmError, ValueError):
     """A payload that is not a valid message (or a message that cannot be encoded)."""
 
 
@@ -57,12 +59,15 @@ class Reading:
     ``source``: neighbour id, or :data:`REFERENCE` for the virtual reference.
     ``rel_x``, ``rel_y``: the neighbour's position in i's body frame (m).
     ``rel_heading``: wrap(theta_j - theta_i) (rad).
+    ``held``: the world holds that neighbour at rest (its process missed the barrier);
+    no broadcast of it will come, use v = omega = 0 for it.
     """
 
     source: int
     rel_x: float
     rel_y: float
     rel_heading: float
+    held: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -103,7 +108,9 @@ class Command:
     """Robot ``sender`` -> world: its command for ``tick`` and controller telemetry.
 
     ``v``, ``omega``: commanded velocity (m/s, rad/s). ``rho`` (m), ``phi``,
-    ``alpha``, ``theta_err`` (rad) and ``z`` are logged, not used by the world.
+    ``alpha``, ``theta_err`` (rad), ``z``, ``v_bar`` (m/s), ``omega_bar`` (rad/s) are
+    logged, not used by the world. ``dropped``: how many incoming messages the robot
+    has dropped so far (malformed, foreign, wrong version).
     """
 
     tick: int
@@ -115,6 +122,9 @@ class Command:
     alpha: float
     theta_err: float
     z: float
+    v_bar: float
+    omega_bar: float
+    dropped: int = 0
 
 
 @dataclass(frozen=True, slots=True)
@@ -144,7 +154,9 @@ def encode(msg: Message) -> bytes:
                 _SENSOR.pack(msg.robot, msg.heading, msg.v_d, msg.omega_d, len(msg.neighbors)),
             ]
             for r in msg.neighbors:
-                parts.append(_READING.pack(r.source, r.rel_x, r.rel_y, r.rel_heading))
+                if not isinstance(r.held, bool):
+                    raise MessageError(f"Reading.held must be a bool, not {r.held!r}")
+                parts.append(_READING.pack(r.source, r.rel_x, r.rel_y, r.rel_heading, r.held))
             return b"".join(parts)
         if isinstance(msg, Broadcast):
             head = _HEADER.pack(VERSION, KIND_BROADCAST, msg.tick, msg.sender)
@@ -152,7 +164,8 @@ def encode(msg: Message) -> bytes:
         if isinstance(msg, Command):
             head = _HEADER.pack(VERSION, KIND_COMMAND, msg.tick, msg.sender)
             body = _COMMAND.pack(
-                msg.v, msg.omega, msg.rho, msg.phi, msg.alpha, msg.theta_err, msg.z
+                msg.v, msg.omega, msg.rho, msg.phi, msg.alpha, msg.theta_err, msg.z,
+                msg.v_bar, msg.omega_bar, msg.dropped,
             )
             return head + body
         if isinstance(msg, Control):
@@ -176,10 +189,12 @@ def decode(data: bytes) -> Message:
             raise MessageError("short sensor message")
         robot, heading, v_d, omega_d, count = _SENSOR.unpack_from(body)
         _expect_size(body, _SENSOR.size + count * _READING.size, kind)
-        neighbors = tuple(
-            Reading(*fields)
-            for fields in _READING.iter_unpack(body[_SENSOR.size :])
-        )
+        neighbors = []
+        for source, rel_x, rel_y, rel_heading, held in _READING.iter_unpack(body[_SENSOR.size :]):
+            if held > 1:
+                raise MessageError(f"sensor reading: held flag {held}, expected 0 or 1")
+            neighbors.append(Reading(source, rel_x, rel_y, rel_heading, bool(held)))
+        neighbors = tuple(neighbors)
         return Sensor(tick, robot, heading, v_d, omega_d, neighbors)
     if kind == KIND_BROADCAST:
         _expect_size(body, _BROADCAST.size, kind)

@@ -50,7 +50,7 @@ def robot_main(robot: int, endpoint: str, run_id: str, lowlatency: bool) -> None
                 break
             if msg is None or isinstance(msg, m.Control):
                 break
-            reply = m.Command(msg.tick, robot, 0.1, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0)
+            reply = m.Command(msg.tick, robot, 0.1, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
             command.put(m.encode(reply))
 
 
@@ -106,8 +106,8 @@ def run(robots: int, ticks: int, lowlatency: bool) -> dict[str, float]:
     counters = t.Counters()
     children: list[subprocess.Popen[bytes]] = []
     config = t.zenoh_config("router", listen=[endpoint], lowlatency=lowlatency)
-    with t.Node(config) as world:
-        try:
+    try:
+        with t.Node(config) as world:
             sensors = [world.publisher(keys.sensor(i)) for i in range(robots)]
             control = world.publisher(keys.control())
             world.subscribe(
@@ -143,8 +143,8 @@ def run(robots: int, ticks: int, lowlatency: bool) -> dict[str, float]:
 
             rss = [peak_rss_kb(p.pid) for p in children]
             control.put(m.encode(m.Control(ticks, m.STOP)))
-        finally:
-            stop_children(children)
+    finally:  # the world has closed: robots see its token vanish, if they missed STOP
+        stop_children(children)
     tick_s.sort()
     return {
         "robots": robots,

@@ -28,7 +28,7 @@ SAMPLES: list[m.Message] = [
     m.Sensor(4, 1, 0.25, float("inf"), -1.5, (m.Reading(m.REFERENCE, 1.0, -2.0, 0.5),
                                               m.Reading(2, 0.0, 3.0, -3.0))),
     m.Broadcast(5, 2, 0.3, -0.1, 0.5, 0.0),
-    m.Command(6, 3, 0.2, 0.1, 1.0, 0.5, -0.5, 0.01, 2.0),
+    m.Command(6, 3, 0.2, 0.1, 1.0, 0.5, -0.5, 0.01, 2.0, 0.3, -0.2, 5),
     m.Control(7, m.STOP),
 ]
 
@@ -48,15 +48,18 @@ CHILD = textwrap.dedent(
     """
 )
 
-# A child that dies of an uncaught exception while its session has a callback.
+# A child that dies of an uncaught exception once a callback has run: that starts
+# zenoh's non-daemon callback thread, which hangs the exit unless the node closes.
 CRASHING_CHILD = textwrap.dedent(
     """
-    import sys
+    import sys, threading
     from swarm import transport as t
     with t.Node(t.zenoh_config("client", connect=[sys.argv[1]])) as node:
-        node.subscribe("swarm/x/sensor/0", lambda data: None)
-        node.declare_alive("swarm/x/alive/robot/0")
-        raise SystemExit("crash on purpose")
+        called = threading.Event()
+        node.subscribe("swarm/x/sensor/0", lambda data: called.set())
+        node.publisher("swarm/x/sensor/0").put(b"x")
+        assert called.wait(5.0)
+        raise RuntimeError("crash on purpose")
     """
 )
 
@@ -102,11 +105,17 @@ def client(endpoint: str) -> t.Node:
     return t.Node(t.zenoh_config("client", connect=[endpoint]))
 
 
-def collect(node: t.Node, key_expr: str, counters: t.Counters | None = None,
-            **checks: object) -> queue.SimpleQueue[m.Message]:
+def collect(
+    node: t.Node,
+    key_expr: str,
+    counters: t.Counters | None = None,
+    senders: set[int] | None = None,
+    kinds: tuple[type, ...] | None = None,
+) -> queue.SimpleQueue[m.Message]:
     """Subscribe ``key_expr`` through the decoding wrapper into a queue."""
     inbox: queue.SimpleQueue[m.Message] = queue.SimpleQueue()
-    node.subscribe(key_expr, t.decoding(inbox.put, counters or t.Counters(), **checks))  # type: ignore[arg-type]
+    wrapped = t.decoding(inbox.put, counters or t.Counters(), senders=senders, kinds=kinds)
+    node.subscribe(key_expr, wrapped)
     return inbox
 
 
@@ -160,7 +169,9 @@ def test_killed_child_is_reported_gone(router: t.Node, endpoint: str, keys: t.Ke
 def test_uncaught_exception_in_a_child_does_not_hang(router: t.Node, endpoint: str) -> None:
     child = spawn(CRASHING_CHILD, endpoint)
     try:
-        assert child.wait(timeout=WAIT_S) != 0
+        assert child.wait(timeout=WAIT_S) == 1
+        assert child.stderr is not None
+        assert b"crash on purpose" in child.stderr.read()
     finally:
         reap(child)
 
