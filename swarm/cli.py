@@ -31,6 +31,8 @@ SetOpt = Annotated[list[str] | None, typer.Option(
     "--set", help="Override a config key, validated like the file: dotted.key=value "
     "(repeatable), e.g. --set controller.law=tracking --set robots.2.pose=[0,0,0].")]
 SeedOpt = Annotated[int | None, typer.Option(help="Random seed (overrides run.seed).")]
+OutOpt = Annotated[Path, typer.Option("--out", "-o", help="MCAP log to write.")]
+ProgressOpt = Annotated[bool, typer.Option(help="Show a progress bar on runs over 1 s.")]
 
 
 def command(*args, **kwargs):
@@ -106,8 +108,8 @@ def validate(config: ConfigArg, set_: SetOpt = None) -> None:
 class _Progress:
     """A progress bar on stderr that appears only once a run has taken over a second."""
 
-    def __init__(self, total: int, dt: float, enabled: bool):
-        self.total, self.dt, self.enabled = total, dt, enabled
+    def __init__(self, total: int, dt: float, enabled: bool, label: str = "simulating"):
+        self.total, self.dt, self.enabled, self.label = total, dt, enabled, label
         self.start = time.perf_counter()
         self.bar = None
         self.task = None
@@ -125,7 +127,7 @@ class _Progress:
             self.bar = Progress(TextColumn("[bold]{task.description}"), BarColumn(),
                                 TextColumn("{task.fields[sim]}"), TimeRemainingColumn(),
                                 console=Console(stderr=True), transient=True)
-            self.task = self.bar.add_task("simulating", total=total, sim="")
+            self.task = self.bar.add_task(self.label, total=total, sim="")
             self.bar.start()
         rate = k / elapsed if elapsed > 0 else 0.0
         self.bar.update(self.task, completed=k,
@@ -156,11 +158,10 @@ def print_summary(summary: dict, out: Path, wall_s: float) -> None:
 @command()
 def simulate(
     config: ConfigArg,
-    out: Annotated[Path, typer.Option("--out", "-o", help="MCAP log to write.")] = Path(
-        "run.mcap"),
+    out: OutOpt = Path("run.mcap"),
     set_: SetOpt = None,
     seed: SeedOpt = None,
-    progress: Annotated[bool, typer.Option(help="Show a progress bar on runs over 1 s.")] = True,
+    progress: ProgressOpt = True,
 ) -> None:
     """Run a config in one process (the in-process engine) and write its MCAP log."""
     from swarm.engine import simulate as run_engine
@@ -250,3 +251,90 @@ def plot(
     from swarm.plotting import plot_log
 
     typer.echo(f"wrote {plot_log(log, out, title)}")
+
+
+def _serve(cfg, out: Path, progress: bool, **kwargs) -> None:
+    from swarm.launcher import serve
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    bar = _Progress(cfg.run.ticks, cfg.run.dt_s, progress and sys.stderr.isatty(), "running")
+    start = time.perf_counter()
+    try:
+        outcome = serve(cfg, out, progress=bar, status=lambda s: typer.echo(s, err=True),
+                        **kwargs)
+    finally:
+        bar.close()
+    wall = time.perf_counter() - start
+    if outcome.result is not None and outcome.result.summary()["ticks"]:
+        print_summary(outcome.result.summary(), out, wall)
+        typer.echo(f"  launch to first tick {outcome.launch_s:.2f} s")
+    bad = {rid: c for rid, c in outcome.robot_exit_codes.items() if c not in (0, None)}
+    if bad and not outcome.error:
+        typer.echo(f"warning: robot processes exited with codes {bad}", err=True)
+    if outcome.error:
+        typer.echo(f"error: {outcome.error}", err=True)
+        typer.echo(f"  log (readable, incomplete): {out}", err=True)
+    elif outcome.exit_code:
+        typer.echo("interrupted; the log is finalised and readable", err=True)
+    raise typer.Exit(outcome.exit_code)
+
+
+@command()
+def run(
+    config: ConfigArg,
+    out: OutOpt = Path("run.mcap"),
+    set_: SetOpt = None,
+    seed: SeedOpt = None,
+    progress: ProgressOpt = True,
+) -> None:
+    """Run a config as a real swarm: the world plus one OS process per robot over zenoh.
+
+    Same semantics and log as `simulate` (lockstep), plus the transport's counters.
+    Exit code 0 when the run completes, 1 when a robot fails (named in the message),
+    130/143 when interrupted by Ctrl-C/SIGTERM (the log is still finalised).
+    """
+    cfg = _load(config, set_, seed)
+    _serve(cfg, out, progress, spawn=True)
+
+
+@command()
+def world(
+    config: ConfigArg,
+    out: OutOpt = Path("run.mcap"),
+    listen: Annotated[str, typer.Option(
+        help="Zenoh endpoint the world's router listens on; robots --connect to it.")
+    ] = "tcp/127.0.0.1:7447",
+    run_id: Annotated[str | None, typer.Option(
+        help="Run id shared with the robots (default: derived from the effective config, "
+        "so robots started with the same config and --set agree).")] = None,
+    wait_s: Annotated[float, typer.Option(help="Seconds to wait for every robot.")] = 120.0,
+    set_: SetOpt = None,
+    seed: SeedOpt = None,
+    progress: ProgressOpt = True,
+) -> None:
+    """Start only the world (a zenoh router), for robots started by hand (`swarm robot`)."""
+    from agents.robot import default_run_id
+
+    cfg = _load(config, set_, seed)
+    _serve(cfg, out, progress, spawn=False, listen=listen,
+           run_id=run_id or default_run_id(cfg), wait_s=wait_s)
+
+
+@command()
+def robot(
+    config: ConfigArg,
+    id_: Annotated[int, typer.Option("--id", help="Id of the robot to run.")],
+    connect: Annotated[list[str], typer.Option(
+        help="Zenoh endpoint of the world, e.g. tcp/10.0.0.5:7447 (repeatable).")],
+    run_id: Annotated[str | None, typer.Option(
+        help="Run id printed by `swarm world` (default: derived from the effective config).")
+    ] = None,
+    set_: SetOpt = None,
+    seed: SeedOpt = None,
+) -> None:
+    """Start one robot process by hand; it runs until the world stops or vanishes."""
+    from agents.robot import default_run_id, run_robot
+
+    cfg = _load(config, set_, seed)
+    code = run_robot(cfg, id_, list(connect), run_id or default_run_id(cfg))
+    raise typer.Exit(code)

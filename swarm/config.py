@@ -408,7 +408,7 @@ def _build(data: dict[str, Any], name: str) -> Config:
         else:
             leader = roots[0]
     if leader is not None:
-        for k, e in enumerate(edges):
+        for e in edges:
             if e.target == leader:
                 c.err(f"edges[{pairs[(e.source, e.target)]}].to",
                       f"edge {e.source} -> {e.target} into the leader {leader}; the leader "

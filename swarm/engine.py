@@ -32,6 +32,7 @@ class RunResult:
     poses: np.ndarray | None = None  # (K, n, 3) when kept
     interrupted: bool = False
     counters: dict = field(default_factory=dict)
+    error: str | None = None  # why the run stopped early (a failed robot), if it did
 
     def summary(self) -> dict:
         ticks = len(self.t)
@@ -44,6 +45,7 @@ class RunResult:
             "settle_threshold": self.threshold,
             "settling_time_s": settling_time(self.t, self.rms, self.threshold) if ticks else None,
             "interrupted": self.interrupted,
+            **({"error": self.error} if self.error else {}),
             **({"counters": self.counters} if self.counters else {}),
         }
 

@@ -7,7 +7,9 @@ TWO_PI = 2.0 * np.pi
 
 def wrap(angle):
     """Wrap angle(s) in rad into (-pi, pi]; works on floats and arrays."""
-    return angle - TWO_PI * np.ceil((angle - np.pi) / TWO_PI)
+    out = angle - TWO_PI * np.ceil((angle - np.pi) / TWO_PI)
+    # rounding in the division can leave one ulp above pi (e.g. just above -pi)
+    return out - TWO_PI * (out > np.pi)
 
 
 def sinc(x):

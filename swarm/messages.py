@@ -32,15 +32,13 @@ STOP = 1
 """``Control.code``: stop the run and shut down."""
 
 KIND_SENSOR = 1
-KIND_BROADCAST = 2
-KIND_COMMAND = 3
+KIND_REPORT = 2
 KIND_CONTROL = 4
 
 _HEADER = struct.Struct("<BBIh")  # version, kind, tick, sender
 _SENSOR = struct.Struct("<hdddH")  # robot, heading, v_d, omega_d, count
 _READING = struct.Struct("<hdddB")  # source, rel_x, rel_y, rel_heading, held
-_BROADCAST = struct.Struct("<dddd")  # v, omega, ref_v, ref_omega
-_COMMAND = struct.Struct("<dddddddddI")  # v, omega, telemetry (7), dropped
+_REPORT = struct.Struct("<dddddddddddI")  # v, omega, ref_v, ref_omega, telemetry (7), dropped
 _CONTROL = struct.Struct("<B")  # code
 
 
@@ -88,11 +86,16 @@ class Sensor:
 
 
 @dataclass(frozen=True, slots=True)
-class Broadcast:
-    """Robot ``sender`` -> its out-neighbours, stamped with its ``tick``.
+class Report:
+    """Robot ``sender`` -> the world and its out-neighbours, once per ``tick``.
 
-    ``v``, ``omega``: the velocity it applies (m/s, rad/s).
-    ``ref_v``, ``ref_omega``: its estimate of the reference velocity (m/s, rad/s).
+    One message serves as the robot's command (to the world) and its broadcast (to
+    the robots that listen to it), which halves the robots' puts per tick.
+    ``v``, ``omega``: the velocity it applies (m/s, rad/s). ``ref_v``, ``ref_omega``:
+    its estimate of the reference velocity, for z_source = "reference". ``rho`` (m),
+    ``phi``, ``alpha``, ``theta_err`` (rad), ``z``, ``v_bar`` (m/s), ``omega_bar``
+    (rad/s): controller telemetry for the log. ``dropped``: incoming messages the robot
+    has dropped so far (malformed, foreign, wrong version, misfit).
     """
 
     tick: int
@@ -101,22 +104,6 @@ class Broadcast:
     omega: float
     ref_v: float
     ref_omega: float
-
-
-@dataclass(frozen=True, slots=True)
-class Command:
-    """Robot ``sender`` -> world: its command for ``tick`` and controller telemetry.
-
-    ``v``, ``omega``: commanded velocity (m/s, rad/s). ``rho`` (m), ``phi``,
-    ``alpha``, ``theta_err`` (rad), ``z``, ``v_bar`` (m/s), ``omega_bar`` (rad/s) are
-    logged, not used by the world. ``dropped``: how many incoming messages the robot
-    has dropped so far (malformed, foreign, wrong version).
-    """
-
-    tick: int
-    sender: int
-    v: float
-    omega: float
     rho: float
     phi: float
     alpha: float
@@ -135,12 +122,12 @@ class Control:
     code: int
 
 
-Message = Sensor | Broadcast | Command | Control
+Message = Sensor | Report | Control
 
 
 def sender_of(msg: Message) -> int:
     """The sender id a message carries in its header (:data:`WORLD` for the world's)."""
-    if isinstance(msg, (Broadcast, Command)):
+    if isinstance(msg, Report):
         return msg.sender
     return WORLD
 
@@ -158,14 +145,11 @@ def encode(msg: Message) -> bytes:
                     raise MessageError(f"Reading.held must be a bool, not {r.held!r}")
                 parts.append(_READING.pack(r.source, r.rel_x, r.rel_y, r.rel_heading, r.held))
             return b"".join(parts)
-        if isinstance(msg, Broadcast):
-            head = _HEADER.pack(VERSION, KIND_BROADCAST, msg.tick, msg.sender)
-            return head + _BROADCAST.pack(msg.v, msg.omega, msg.ref_v, msg.ref_omega)
-        if isinstance(msg, Command):
-            head = _HEADER.pack(VERSION, KIND_COMMAND, msg.tick, msg.sender)
-            body = _COMMAND.pack(
-                msg.v, msg.omega, msg.rho, msg.phi, msg.alpha, msg.theta_err, msg.z,
-                msg.v_bar, msg.omega_bar, msg.dropped,
+        if isinstance(msg, Report):
+            head = _HEADER.pack(VERSION, KIND_REPORT, msg.tick, msg.sender)
+            body = _REPORT.pack(
+                msg.v, msg.omega, msg.ref_v, msg.ref_omega, msg.rho, msg.phi, msg.alpha,
+                msg.theta_err, msg.z, msg.v_bar, msg.omega_bar, msg.dropped,
             )
             return head + body
         if isinstance(msg, Control):
@@ -196,12 +180,9 @@ def decode(data: bytes) -> Message:
             neighbors.append(Reading(source, rel_x, rel_y, rel_heading, bool(held)))
         neighbors = tuple(neighbors)
         return Sensor(tick, robot, heading, v_d, omega_d, neighbors)
-    if kind == KIND_BROADCAST:
-        _expect_size(body, _BROADCAST.size, kind)
-        return Broadcast(tick, sender, *_BROADCAST.unpack(body))
-    if kind == KIND_COMMAND:
-        _expect_size(body, _COMMAND.size, kind)
-        return Command(tick, sender, *_COMMAND.unpack(body))
+    if kind == KIND_REPORT:
+        _expect_size(body, _REPORT.size, kind)
+        return Report(tick, sender, *_REPORT.unpack(body))
     if kind == KIND_CONTROL:
         _expect_world(sender, kind)
         _expect_size(body, _CONTROL.size, kind)

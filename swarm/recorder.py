@@ -8,7 +8,8 @@ Topics (log time = publish time = simulated time, ns from t = 0):
                                graph edges, trails; at ``record.scene_rate_hz``
 - ``/log``                     foxglove.Log: events (start, warnings, faults, end)
 - ``/robots/<id>/command``     JSON swarm.Command {v, omega}
-- ``/robots/<id>/telemetry``   JSON swarm.Telemetry {rho, phi, alpha, theta_err, z, v_bar, omega_bar}
+- ``/robots/<id>/telemetry``   JSON swarm.Telemetry {rho, phi, alpha, theta_err, z,
+                               v_bar, omega_bar}
 - ``/formation/error``         JSON swarm.FormationError {rms, errors[]} (errors in robot order)
 - ``/stats``                   JSON swarm.Stats: counters (transport, drops), when given
 Metadata records: ``config`` (the validated TOML as JSON), ``run`` (seed, engine,
@@ -161,7 +162,8 @@ class Recorder:
                 pose=_pose(refs[r][0], refs[r][1], 0.0),
                 size=fm.Vector3(x=0.15, y=0.15, z=0.15), color=_color(rgb, 0.5))]
             entities.append(fm.SceneEntity(
-                timestamp=stamp, spheres=spheres, frame_id="world", id=f"robot/{rid}" if not is_ref else "reference",
+                timestamp=stamp, spheres=spheres, frame_id="world",
+                id="reference" if is_ref else f"robot/{rid}",
                 arrows=[fm.ArrowPrimitive(pose=_pose(x, y, th), shaft_length=0.35,
                                           shaft_diameter=0.08, head_length=0.2,
                                           head_diameter=0.22, color=color)],

@@ -112,17 +112,13 @@ class Keys:
         """World -> robot: its Sensor messages."""
         return f"{self.prefix}/sensor/{_robot_id(robot)}"
 
-    def broadcast(self, robot: int) -> str:
-        """Robot -> its out-neighbours: its Broadcast messages."""
-        return f"{self.prefix}/broadcast/{_robot_id(robot)}"
+    def report(self, robot: int) -> str:
+        """Robot -> world and its out-neighbours: its Report messages."""
+        return f"{self.prefix}/report/{_robot_id(robot)}"
 
-    def command(self, robot: int) -> str:
-        """Robot -> world: its Command messages."""
-        return f"{self.prefix}/command/{_robot_id(robot)}"
-
-    def all_commands(self) -> str:
-        """Key expression matching every robot's command key."""
-        return f"{self.prefix}/command/*"
+    def all_reports(self) -> str:
+        """Key expression matching every robot's report key."""
+        return f"{self.prefix}/report/*"
 
     def control(self) -> str:
         """World -> all robots: Control messages."""

@@ -1,7 +1,7 @@
 """Bare lockstep round-trip floor: one world (zenoh router) and N robot processes.
 
 Each tick the world puts one Sensor message (~200 B) on every robot's sensor
-key; every robot answers with one Command; the world starts the next tick once
+key; every robot answers with one Report; the world starts the next tick once
 it holds all N answers. Prints ticks/s, per-tick latency, the robots' peak RSS
 and the time from launch to all robots alive.
 
@@ -32,13 +32,13 @@ IDLE_EXIT_S = 30.0  # a robot that hears nothing for this long exits by itself
 
 
 def robot_main(robot: int, endpoint: str, run_id: str, lowlatency: bool) -> None:
-    """One robot process: answer every Sensor with a Command until told to stop."""
+    """One robot process: answer every Sensor with a Report until told to stop."""
     keys = t.Keys(run_id)
     inbox: queue.SimpleQueue[m.Message | None] = queue.SimpleQueue()
     counters = t.Counters()
     config = t.zenoh_config("client", connect=[endpoint], lowlatency=lowlatency)
     with t.Node(config) as node:
-        command = node.publisher(keys.command(robot))
+        report = node.publisher(keys.report(robot))
         node.subscribe(keys.sensor(robot), t.decoding(inbox.put, counters, kinds=(m.Sensor,)))
         node.subscribe(keys.control(), t.decoding(inbox.put, counters, kinds=(m.Control,)))
         node.watch_alive(keys.world_alive(), lambda _key, alive: alive or inbox.put(None))
@@ -50,8 +50,8 @@ def robot_main(robot: int, endpoint: str, run_id: str, lowlatency: bool) -> None
                 break
             if msg is None or isinstance(msg, m.Control):
                 break
-            reply = m.Command(msg.tick, robot, 0.1, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-            command.put(m.encode(reply))
+            reply = m.Report(msg.tick, robot, 0.1, 0.0, *[0.0] * 9)
+            report.put(m.encode(reply))
 
 
 def peak_rss_kb(pid: int) -> int:
@@ -73,7 +73,7 @@ def sensor_message(tick: int, robot: int) -> bytes:
 
 
 class Replies:
-    """Counts the Commands of the current tick; set ``done`` when all have come."""
+    """Counts the Reports of the current tick; set ``done`` when all have come."""
 
     def __init__(self, robots: int) -> None:
         self.robots = robots
@@ -87,7 +87,7 @@ class Replies:
             self.tick, self.count = tick, 0
             self.done.clear()
 
-    def on_command(self, msg: m.Command) -> None:
+    def on_report(self, msg: m.Report) -> None:
         with self._lock:
             if msg.tick == self.tick:
                 self.count += 1
@@ -111,9 +111,9 @@ def run(robots: int, ticks: int, lowlatency: bool) -> dict[str, float]:
             sensors = [world.publisher(keys.sensor(i)) for i in range(robots)]
             control = world.publisher(keys.control())
             world.subscribe(
-                keys.all_commands(),
-                t.decoding(replies.on_command, counters, senders=range(robots),
-                           kinds=(m.Command,)),
+                keys.all_reports(),
+                t.decoding(replies.on_report, counters, senders=range(robots),
+                           kinds=(m.Report,)),
             )
             world.declare_alive(keys.world_alive())
             launched = time.perf_counter()

@@ -27,8 +27,7 @@ WAIT_S = 5.0  # upper bound of any single wait; tests normally finish far sooner
 SAMPLES: list[m.Message] = [
     m.Sensor(4, 1, 0.25, float("inf"), -1.5, (m.Reading(m.REFERENCE, 1.0, -2.0, 0.5),
                                               m.Reading(2, 0.0, 3.0, -3.0))),
-    m.Broadcast(5, 2, 0.3, -0.1, 0.5, 0.0),
-    m.Command(6, 3, 0.2, 0.1, 1.0, 0.5, -0.5, 0.01, 2.0, 0.3, -0.2, 5),
+    m.Report(6, 3, 0.2, 0.1, 0.3, -0.1, 1.0, 0.5, -0.5, 0.01, 2.0, 0.3, -0.2, 5),
     m.Control(7, m.STOP),
 ]
 
@@ -135,8 +134,8 @@ def test_every_message_type_between_two_clients(
 def test_every_message_type_through_a_child_process(
     router: t.Node, endpoint: str, keys: t.Keys
 ) -> None:
-    inbox = collect(router, keys.command(0))
-    child = spawn(CHILD, endpoint, keys.robot_alive(0), keys.sensor(0), keys.command(0))
+    inbox = collect(router, keys.report(0))
+    child = spawn(CHILD, endpoint, keys.robot_alive(0), keys.sensor(0), keys.report(0))
     try:
         assert not router.wait_alive(keys.all_robots_alive(), {keys.robot_alive(0)}, WAIT_S)
         pub = router.publisher(keys.sensor(0))
@@ -205,16 +204,16 @@ def test_bad_payloads_are_counted_and_dropped(
 ) -> None:
     counters = t.Counters()
     with client(endpoint) as robot:
-        inbox = collect(robot, keys.broadcast(2), counters, senders={2}, kinds=(m.Broadcast,))
+        inbox = collect(robot, keys.report(2), counters, senders={2}, kinds=(m.Report,))
         robot.declare_alive(keys.robot_alive(5))
         assert not router.wait_alive(keys.all_robots_alive(), {keys.robot_alive(5)}, WAIT_S)
-        good = m.Broadcast(9, 2, 0.1, 0.2, 0.3, 0.4)
-        pub = router.publisher(keys.broadcast(2))
+        good = m.Report(9, 2, *[0.1] * 11)
+        pub = router.publisher(keys.report(2))
         for payload in [
             b"",
             b"\x01\x02garbage",
             b"\x07" + m.encode(good)[1:],  # another version
-            m.encode(m.Broadcast(9, 4, 0.1, 0.2, 0.3, 0.4)),  # unknown sender
+            m.encode(m.Report(9, 4, *[0.1] * 11)),  # unknown sender
             m.encode(m.Control(9, m.STOP)),  # wrong kind for this key
             m.encode(good),
         ]:
@@ -261,7 +260,7 @@ def test_keys_layout() -> None:
     assert keys.world_alive() == "swarm/ab12_-/alive/world"
     assert keys.control() == "swarm/ab12_-/control"
     with pytest.raises(ValueError):
-        keys.command(-1)
+        keys.report(-1)
     t.Keys(t.new_run_id())  # generated ids are valid
 
 

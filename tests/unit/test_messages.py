@@ -19,10 +19,9 @@ readings = st.builds(m.Reading, ids, finite, finite, finite, st.booleans())
 sensors = st.builds(
     m.Sensor, ticks, ids, finite, finite, finite, st.lists(readings, max_size=20).map(tuple)
 )
-broadcasts = st.builds(m.Broadcast, ticks, ids, finite, finite, finite, finite)
-commands = st.builds(m.Command, ticks, ids, *[finite] * 9, st.integers(0, 2**32 - 1))
+reports = st.builds(m.Report, ticks, ids, *[finite] * 11, st.integers(0, 2**32 - 1))
 controls = st.builds(m.Control, ticks, st.integers(0, 255))
-any_message = st.one_of(sensors, broadcasts, commands, controls)
+any_message = st.one_of(sensors, reports, controls)
 
 
 @given(any_message)
@@ -117,8 +116,9 @@ def test_world_messages_must_come_from_world() -> None:
     [
         m.Control(-1, m.STOP),
         m.Control(0, 256),
-        m.Broadcast(0, 2**15, 0.0, 0.0, 0.0, 0.0),
-        m.Command(2**32, 0, *[0.0] * 9),
+        m.Report(0, 2**15, *[0.0] * 11),
+        m.Report(2**32, 0, *[0.0] * 11),
+        m.Report(0, 0, *[0.0] * 11, -1),
     ],
 )
 def test_out_of_range_fields_do_not_encode(msg: m.Message) -> None:

@@ -1,0 +1,250 @@
+"""The world process: ground truth, the lockstep barrier, recording.
+
+Tick k (DESIGN.md "Time"): publish every robot's tick-k readings; record tick k-1
+while the robots compute; wait until every robot's tick-k command is in (the barrier);
+integrate [t_k, t_k+1) with the core's kinematics. A robot that misses the barrier for
+``emulator.barrier_timeout_s`` wall seconds, or whose process dies (liveliness), is
+logged and handled by ``emulator.on_timeout``: ``abort`` ends the run with an error
+naming it; ``hold`` keeps it at rest (v = omega = 0, telemetry NaN) and goes on, its
+out-neighbours told through the ``held`` flag of their readings; a held robot whose
+liveliness token reappears is waited for again from the next tick.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from swarm import messages as m
+from swarm.config import Config
+from swarm.engine import RunResult
+from swarm.errors import RunError
+from swarm.metrics import rms
+from swarm.recorder import TELEMETRY_FIELDS, Recorder
+from swarm.transport import Counters, Keys, Node, decoding
+from swarm.world_model import WorldModel
+
+NAN = float("nan")
+
+
+class _Telemetry:
+    """Column view of the (n, 7) telemetry block, shaped like the controller's Output."""
+
+    def __init__(self, block: np.ndarray):
+        for k, name in enumerate(TELEMETRY_FIELDS):
+            setattr(self, name, block[:, k])
+
+
+class World:
+    """Runs the lockstep loop of one run over an open zenoh ``node``."""
+
+    def __init__(self, config: Config, node: Node, keys: Keys, recorder: Recorder | None):
+        self.config, self.node, self.keys, self.recorder = config, node, keys, recorder
+        self.model = WorldModel(config)
+        self.ids = config.ids
+        self.n = len(self.ids)
+        self.index = {rid: k for k, rid in enumerate(self.ids)}
+        g = self.model.graph
+        self._rows = [g.in_edges(i).tolist() for i in range(self.n)]
+        self._src_ids = [m.REFERENCE if s == self.n else self.ids[s] for s in g.src.tolist()]
+        self._src_index = g.src.tolist()
+        self._leader = g.leader
+        self._sensor_pub = [node.publisher(keys.sensor(rid)) for rid in self.ids]
+        self._control_pub = node.publisher(keys.control())
+        self.counters = Counters()
+        self.late_commands = 0
+        self.faults: list[str] = []
+        self.held: set[int] = set()  # robot indices held at rest
+        self._robot_drops = [0] * self.n
+        # barrier state, guarded by _lock
+        self._lock = threading.Lock()
+        self._complete = threading.Event()
+        self._tick = -1
+        self._got = np.zeros(self.n, dtype=bool)
+        self._cmd = np.zeros((self.n, 2))
+        self._tel = np.zeros((self.n, len(TELEMETRY_FIELDS)))
+        self._gone: set[int] = set()  # liveliness lost, not yet handled
+        self._back: set[int] = set()  # liveliness regained while held
+        node.subscribe(keys.all_reports(), decoding(
+            self._on_report, self.counters, senders=set(self.ids), kinds=(m.Report,)))
+        node.watch_alive(keys.all_robots_alive(), self._on_alive, history=False)
+
+    # --------------------------------------------------------------- zenoh callbacks
+    def _on_report(self, cmd: m.Report) -> None:
+        i = self.index[cmd.sender]
+        with self._lock:
+            if cmd.tick != self._tick or self._got[i]:
+                self.late_commands += 1
+                return
+            self._got[i] = True
+            self._cmd[i] = (cmd.v, cmd.omega)
+            self._tel[i] = (cmd.rho, cmd.phi, cmd.alpha, cmd.theta_err, cmd.z, cmd.v_bar,
+                            cmd.omega_bar)
+            self._robot_drops[i] = cmd.dropped
+            if self._got.all():
+                self._complete.set()
+
+    def _on_alive(self, key: str, alive: bool) -> None:
+        try:
+            i = self.index[int(key.rsplit("/", 1)[1])]
+        except (KeyError, ValueError):
+            return
+        with self._lock:
+            (self._back if alive else self._gone).add(i)
+        if not alive:
+            self._complete.set()  # wake the barrier to handle it now
+
+    # --------------------------------------------------------------- the loop
+    def run(self, *, barrier_timeout_s: float, policy: str,
+            exited: Callable[[], dict[int, int]] | None = None,
+            progress: Callable[[int, int], None] | None = None) -> RunResult:
+        """Run every tick; return the result (``interrupted`` on KeyboardInterrupt).
+
+        exited(): robot id -> exit code of robot processes that have ended (launcher).
+        A robot failing under policy ``abort`` ends the run early with ``error`` set.
+        """
+        model, ticks = self.model, self.config.run.ticks
+        t = np.arange(ticks) * self.config.run.dt_s
+        rms_series = np.zeros(ticks)
+        pending = None  # tick k-1's record, written while the robots compute tick k
+        interrupted = False
+        error = None
+        k = 0
+        try:
+            for k in range(ticks):
+                self._open_barrier(k)
+                self._publish_sensors(k)
+                if pending is not None:
+                    self._record(*pending)
+                    pending = None
+                self._wait_barrier(k, barrier_timeout_s, policy, exited)
+                refs = model.references()
+                errors = model.formation_errors(refs)
+                rms_series[k] = rms(errors)
+                v, w = self._cmd[:, 0].copy(), self._cmd[:, 1].copy()
+                pending = (k, model.poses.copy(), refs, v, w, self._tel.copy(), errors,
+                           rms_series[k])
+                model.advance(v, w)
+                if progress is not None and k % 100 == 0:
+                    progress(k, ticks)
+            k = ticks
+        except KeyboardInterrupt:
+            interrupted = True
+        except RunError as exc:
+            error = str(exc)
+        finally:
+            if pending is not None:
+                self._record(*pending)
+            self.stop_robots(k)
+        result = RunResult(t=t[:k], rms=rms_series[:k], final_poses=model.poses[: self.n].copy(),
+                           threshold=self.config.record.settle_threshold,
+                           interrupted=interrupted, counters=self.summary_counters(),
+                           error=error)
+        if self.recorder is not None:
+            self.recorder.stats(max(k - 1, 0), result.counters)
+        return result
+
+    def stop_robots(self, k: int) -> None:
+        """Tell every robot to leave (safe to call more than once)."""
+        self._control_pub.put(m.encode(m.Control(k, m.STOP)))
+
+    def summary_counters(self) -> dict:
+        c = self.counters.snapshot()
+        return {
+            "commands_received": c["decoded"],
+            "commands_dropped": self.counters.dropped,
+            "commands_late": self.late_commands,
+            "robot_dropped": int(sum(self._robot_drops)),
+            "faults": len(self.faults),
+            "held_robots": sorted(self.ids[i] for i in self.held),
+        }
+
+    # --------------------------------------------------------------- helpers
+    def _open_barrier(self, k: int) -> None:
+        with self._lock:
+            for i in self._back & self.held:
+                self.held.discard(i)
+                self._event(k, "info", f"robot {self.ids[i]} is back; waiting for it again")
+            self._back.clear()
+            self._tick = k
+            self._got[:] = False
+            for i in self.held:
+                self._hold_slot(i)
+            self._complete.clear()
+            if self._got.all():
+                self._complete.set()
+
+    def _hold_slot(self, i: int) -> None:
+        self._got[i] = True
+        self._cmd[i] = 0.0
+        self._tel[i] = NAN
+
+    def _publish_sensors(self, k: int) -> None:
+        model = self.model
+        v_d, w_d = model.reference_velocity()
+        heading, rel, rel_heading = model.sense()
+        rx, ry, rh = rel.real.tolist(), rel.imag.tolist(), rel_heading.tolist()
+        heading = heading.tolist()
+        held = self.held
+        for i in range(self.n):
+            readings = tuple(
+                m.Reading(self._src_ids[e], rx[e], ry[e], rh[e], self._src_index[e] in held)
+                for e in self._rows[i])
+            leader = i == self._leader
+            msg = m.Sensor(k, self.ids[i], heading[i], v_d if leader else NAN,
+                           w_d if leader else NAN, readings)
+            self._sensor_pub[i].put(m.encode(msg))
+
+    def _wait_barrier(self, k, timeout_s, policy, exited) -> None:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            self._complete.wait(0.05)
+            with self._lock:
+                gone, self._gone = self._gone, set()
+                done = bool(self._got.all())
+                if not done:
+                    self._complete.clear()  # woken by liveliness or timed out: wait again
+            if done and not gone:
+                return
+            for i in sorted(gone):
+                if i not in self.held:
+                    self._fault(k, i, "lost its liveliness token (process gone)", policy)
+            for rid, code in sorted((exited() if exited else {}).items()):
+                i = self.index[rid]
+                if i not in self.held:
+                    self._fault(k, i, f"process exited with code {code}", policy)
+            if time.monotonic() > deadline:
+                with self._lock:
+                    missing = [i for i in range(self.n) if not self._got[i]]
+                for i in missing:
+                    self._fault(k, i, f"missed the barrier for {timeout_s:g} s", policy)
+            with self._lock:
+                if self._got.all():
+                    return
+
+    def _fault(self, k: int, i: int, reason: str, policy: str) -> None:
+        message = f"robot {self.ids[i]} {reason} at tick {k} (t = {k * self.config.run.dt_s:g} s)"
+        self.faults.append(message)
+        if policy == "abort":
+            self._event(k, "error", message + "; aborting")
+            raise RunError(message)
+        self._event(k, "warning", message + "; holding it at rest")
+        with self._lock:
+            self.held.add(i)
+            if not self._got[i]:
+                self._hold_slot(i)
+            if self._got.all():
+                self._complete.set()
+
+    def _event(self, k: int, level: str, message: str) -> None:
+        if self.recorder is not None:
+            self.recorder.event(k, level, message)
+
+    def _record(self, k, poses, refs, v, w, tel, errors, rms_value) -> None:
+        if self.recorder is not None:
+            self.recorder.tick(k, poses, refs, v, w, _Telemetry(tel), errors, rms_value)
+            if k % 100 == 0:
+                self.recorder.stats(k, self.summary_counters())

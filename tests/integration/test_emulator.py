@@ -1,0 +1,317 @@
+"""The multi-process emulator with real robot processes and real zenoh sessions on loopback.
+
+Every process a test starts (the `swarm` CLI, and through it the robots) is ended by
+PID in a finally; tests wait on output lines and process exits, never on fixed sleeps
+as synchronisation.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from swarm.config import config_from_dict, load_config
+from swarm.engine import simulate
+from swarm.launcher import serve
+from swarm.logfile import formation_report, iter_json, read_formation, read_poses
+from swarm.recorder import Recorder
+from swarm.scenarios import random_tree
+
+ROOT = Path(__file__).resolve().parents[2]
+CONFIGS = sorted((ROOT / "configs").glob("hexagon_*.toml"))
+TRACKING = ROOT / "configs" / "hexagon_tracking.toml"
+
+
+# ----------------------------------------------------------------------------- helpers
+def simulate_log(cfg, path: Path) -> Path:
+    with Recorder(path, cfg, engine="inprocess") as rec:
+        rec.close(simulate(cfg, rec).summary())
+    return path
+
+
+def assert_same_trajectories(a: Path, b: Path, ids: list[int], tol: float = 1e-9) -> None:
+    pa, pb = read_poses(a, ids), read_poses(b, ids)
+    for rid in ids:
+        assert pa[rid].shape == pb[rid].shape and len(pa[rid]) > 0
+        assert np.array_equal(pa[rid][:, 0], pb[rid][:, 0])  # same ticks
+        assert np.abs(pa[rid][:, 1:] - pb[rid][:, 1:]).max() <= tol, f"robot {rid} differs"
+    assert np.abs(read_formation(a)[1] - read_formation(b)[1]).max() <= tol
+
+
+class Cli:
+    """A `python -m swarm ...` child whose stderr is collected by a reader thread."""
+
+    def __init__(self, *args: str):
+        self.proc = subprocess.Popen([sys.executable, "-m", "swarm", *args],
+                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                     stdin=subprocess.DEVNULL, text=True)
+        self.pid = self.proc.pid
+        self.err: list[str] = []
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        for line in self.proc.stderr:
+            self.err.append(line)
+
+    def send_signal(self, sig: int) -> None:
+        self.proc.send_signal(sig)
+
+
+def swarm_cli(*args: str) -> Cli:
+    return Cli(*args)
+
+
+def children(pid: int) -> list[int]:
+    out = []
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        try:
+            out += [int(c) for c in (task / "children").read_text().split()]
+        except OSError:
+            pass
+    return out
+
+
+def alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def wait_line(cli: Cli, needle: str, timeout: float = 30.0) -> str:
+    """Wait until cli's stderr has a line containing needle (bounded by timeout)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        text = "".join(cli.err)
+        if needle in text:
+            return text
+        if cli.proc.poll() is not None:
+            cli._reader.join(1.0)
+            text = "".join(cli.err)
+            if needle in text:
+                return text
+            break
+        time.sleep(0.02)
+    raise AssertionError(f"no {needle!r} within {timeout} s; stderr: {''.join(cli.err)!r}")
+
+
+def finish(cli: Cli, timeout: float = 30.0) -> tuple[int, str, str]:
+    """Wait for cli to exit (killing it past timeout); return (code, stdout, stderr)."""
+    try:
+        out = cli.proc.stdout.read() if cli.proc.wait(timeout=timeout) is not None else ""
+    finally:
+        if cli.proc.poll() is None:
+            cli.proc.kill()
+            cli.proc.wait()
+    cli._reader.join(2.0)
+    return cli.proc.returncode, out, "".join(cli.err)
+
+
+def kill_all(pids: list[int]) -> None:
+    for pid in pids:
+        if alive(pid):
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+
+
+def start_running(tmp_path: Path, *sets: str, ticks_s: float = 600.0):
+    """A long `swarm run` that has started ticking; returns (proc, robot pids, log)."""
+    log = tmp_path / "run.mcap"
+    proc = swarm_cli("run", str(TRACKING), "--out", str(log), "--no-progress",
+                     "--set", f"run.duration_s={ticks_s}", *sum((["--set", s] for s in sets), []))
+    wait_line(proc, "running:")
+    robots = children(proc.pid)
+    assert len(robots) == 6
+    return proc, robots, log
+
+
+# ----------------------------------------------------------------------------- equivalence
+@pytest.mark.parametrize("path", CONFIGS, ids=lambda p: p.stem)
+def test_run_equals_simulate_on_shipped_configs(tmp_path: Path, path: Path) -> None:
+    cfg = load_config(path, ["run.duration_s=5"])
+    outcome = serve(cfg, tmp_path / "run.mcap", spawn=True)
+    assert outcome.exit_code == 0, outcome.error
+    assert outcome.result.summary()["ticks"] == 500
+    assert all(code == 0 for code in outcome.robot_exit_codes.values())
+    assert_same_trajectories(tmp_path / "run.mcap", simulate_log(cfg, tmp_path / "sim.mcap"),
+                             cfg.ids)
+    counters = outcome.result.counters
+    assert counters["commands_received"] == 6 * 500
+    assert counters["commands_dropped"] == counters["commands_late"] == 0
+
+
+def test_run_equals_simulate_on_random_20_robot_tree(tmp_path: Path) -> None:
+    cfg = config_from_dict(random_tree(20, seed=7, duration_s=5.0), "tree20")
+    assert max(cfg.depths()) >= 3  # a real tree, not a star
+    outcome = serve(cfg, tmp_path / "run.mcap", spawn=True)
+    assert outcome.exit_code == 0, outcome.error
+    assert_same_trajectories(tmp_path / "run.mcap", simulate_log(cfg, tmp_path / "sim.mcap"),
+                             cfg.ids)
+
+
+def _messages(path: Path) -> list[tuple[str, int, bytes]]:
+    with path.open("rb") as f:
+        return [(c.topic, m.log_time, m.publish_time, bytes(m.data))
+                for _, c, m in make_reader(f).iter_messages(log_time_order=False)]
+
+
+def test_two_runs_with_the_same_seed_give_identical_messages(tmp_path: Path) -> None:
+    cfg = load_config(TRACKING, ["run.duration_s=2"])
+    for name in ("a.mcap", "b.mcap"):
+        assert serve(cfg, tmp_path / name, spawn=True).exit_code == 0
+    a, b = _messages(tmp_path / "a.mcap"), _messages(tmp_path / "b.mcap")
+    assert len(a) > 200 * 20 and a == b
+
+
+def test_two_swarms_at_once_do_not_see_each_other(tmp_path: Path) -> None:
+    procs = [swarm_cli("run", str(TRACKING), "--out", str(tmp_path / f"{k}.mcap"),
+                       "--no-progress", "--set", "run.duration_s=3") for k in range(2)]
+    results = [finish(p, timeout=120) for p in procs]
+    assert [r[0] for r in results] == [0, 0], results
+    sim = simulate_log(load_config(TRACKING, ["run.duration_s=3"]), tmp_path / "sim.mcap")
+    for k in range(2):
+        log = tmp_path / f"{k}.mcap"
+        assert_same_trajectories(log, sim, list(range(6)))
+        counters = formation_report(log)["summary"]["counters"]
+        assert counters["commands_received"] == 6 * 300
+        assert counters["commands_dropped"] == counters["robot_dropped"] == 0
+        assert counters["commands_late"] == 0
+
+
+def test_world_and_robots_started_by_hand(tmp_path: Path) -> None:
+    from swarm.transport import free_tcp_port
+
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    sets = ["--set", "run.duration_s=2"]
+    world = swarm_cli("world", str(TRACKING), "--out", str(tmp_path / "w.mcap"), "--listen",
+                      endpoint, "--no-progress", *sets)
+    robots = []
+    try:
+        wait_line(world, "world listening on")
+        robots = [swarm_cli("robot", str(TRACKING), "--id", str(i), "--connect", endpoint, *sets)
+                  for i in range(6)]
+        code, out, err = finish(world, timeout=60)
+        assert code == 0, err
+        assert [finish(r)[0] for r in robots] == [0] * 6
+    finally:
+        kill_all([p.pid for p in [world, *robots]])
+    sim = simulate_log(load_config(TRACKING, ["run.duration_s=2"]), tmp_path / "s.mcap")
+    assert_same_trajectories(tmp_path / "w.mcap", sim, list(range(6)))
+
+
+# ----------------------------------------------------------------------------- shutdown
+def test_normal_end_leaves_no_process(tmp_path: Path) -> None:
+    proc, robots, log = start_running(tmp_path, ticks_s=2.0)
+    try:
+        code, out, err = finish(proc, timeout=60)
+        assert code == 0, err
+        assert "done: 200 ticks" in out
+        assert not [pid for pid in robots if alive(pid)]
+    finally:
+        kill_all(robots)
+    assert formation_report(log)["complete"]
+
+
+@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_interrupt_finalises_the_log(tmp_path: Path, sig: int, code: int) -> None:
+    proc, robots, log = start_running(tmp_path)
+    try:
+        time.sleep(0.5)  # let it tick a while: the log must hold a partial run
+        proc.send_signal(sig)
+        rc, out, err = finish(proc, timeout=30)
+        assert rc == code, err
+        assert "interrupted" in out + err
+        assert not [pid for pid in robots if alive(pid)]
+    finally:
+        kill_all(robots + [proc.pid])
+    report = formation_report(log)
+    assert not report["complete"] and report["summary"]["interrupted"] is True
+    assert report["summary"]["ticks"] > 0
+    assert report["topics"]["/formation/error"] == report["summary"]["ticks"]
+
+
+def test_crashed_robot_is_named_and_ends_the_run(tmp_path: Path) -> None:
+    proc, robots, log = start_running(tmp_path)
+    victim = robots[3]
+    victim_id = _robot_id(victim)
+    try:
+        os.kill(victim, signal.SIGKILL)
+        rc, out, err = finish(proc, timeout=30)
+        assert rc == 1
+        assert f"robot {victim_id}" in err
+        assert not [pid for pid in robots if alive(pid)]
+    finally:
+        kill_all(robots + [proc.pid])
+    events = [msg for _, _, msg in iter_json_log(log)]
+    assert any(f"robot {victim_id}" in e and "aborting" in e for e in events)
+    assert formation_report(log)["summary"]["error"]
+
+
+def test_hold_policy_keeps_a_dead_robot_at_rest(tmp_path: Path) -> None:
+    proc, robots, log = start_running(tmp_path, "emulator.on_timeout=hold", ticks_s=4.0)
+    victim = robots[5]
+    victim_id = _robot_id(victim)
+    try:
+        os.kill(victim, signal.SIGKILL)
+        rc, out, err = finish(proc, timeout=60)
+        assert rc == 0, err
+        assert not [pid for pid in robots if alive(pid)]
+    finally:
+        kill_all(robots + [proc.pid])
+    summary = formation_report(log)["summary"]
+    assert summary["counters"]["held_robots"] == [victim_id]
+    assert summary["ticks"] == 400
+    # once held, the robot's commands are zero
+    commands = [m for _, _, m in iter_json(log, [f"/robots/{victim_id}/command"])]
+    assert commands[-1] == {"v": 0.0, "omega": 0.0}
+
+
+def test_robots_leave_by_themselves_when_the_world_dies(tmp_path: Path) -> None:
+    proc, robots, _ = start_running(tmp_path)
+    try:
+        os.kill(proc.pid, signal.SIGKILL)
+        killed = time.monotonic()
+        while [pid for pid in robots if alive(pid)] and time.monotonic() - killed < 5.0:
+            time.sleep(0.02)
+        took = time.monotonic() - killed
+        assert not [pid for pid in robots if alive(pid)], "robots outlived the world"
+        assert took < 2.0, f"robots took {took:.2f} s to leave"
+    finally:
+        finish(proc, timeout=5)
+        kill_all(robots)
+
+
+# ----------------------------------------------------------------------------- helpers 2
+def _robot_id(pid: int) -> int:
+    argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+    return int(argv[argv.index(b"--id") + 1])
+
+
+def iter_json_log(path: Path):
+    """(topic, t, message text) of the /log topic."""
+    from swarm.logfile import iter_protobuf
+
+    for topic, t, msg in iter_protobuf(path, ["/log"]):
+        yield topic, t, msg.message
+
+
+def test_log_metadata_names_the_engine(tmp_path: Path) -> None:
+    cfg = load_config(TRACKING, ["run.duration_s=0.5"])
+    assert serve(cfg, tmp_path / "r.mcap", spawn=True).exit_code == 0
+    report = formation_report(tmp_path / "r.mcap")
+    assert report["engine"] == "emulator"
+    assert json.loads(json.dumps(report))["complete"]
