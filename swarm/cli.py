@@ -267,7 +267,9 @@ def _serve(cfg, out: Path, progress: bool, **kwargs) -> None:
     wall = time.perf_counter() - start
     if outcome.result is not None and outcome.result.summary()["ticks"]:
         print_summary(outcome.result.summary(), out, wall)
-        typer.echo(f"  launch to first tick {outcome.launch_s:.2f} s")
+        rss = outcome.robot_peak_rss_mb
+        typer.echo(f"  launch to first tick {outcome.launch_s:.2f} s"
+                   + (f"; robot peak RSS {max(rss.values()):.1f} MB" if rss else ""))
     bad = {rid: c for rid, c in outcome.robot_exit_codes.items() if c not in (0, None)}
     if bad and not outcome.error:
         typer.echo(f"warning: robot processes exited with codes {bad}", err=True)

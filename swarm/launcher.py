@@ -40,6 +40,7 @@ class Outcome:
     error: str | None = None
     robot_exit_codes: dict[int, int | None] = field(default_factory=dict)
     launch_s: float = 0.0  # launch to first tick, wall seconds
+    robot_peak_rss_mb: dict[int, float] = field(default_factory=dict)  # sampled while running
 
 
 @contextmanager
@@ -77,6 +78,19 @@ class RobotProcesses:
     def exited(self) -> dict[int, int]:
         """Robot id -> exit code, for the children that have ended."""
         return {rid: p.returncode for rid, p in self.procs.items() if p.poll() is not None}
+
+    def peak_rss_mb(self) -> dict[int, float]:
+        """Robot id -> peak resident set size so far (VmHWM), MB, for live children."""
+        out = {}
+        for rid, p in self.procs.items():
+            try:
+                status = Path(f"/proc/{p.pid}/status").read_text()
+            except OSError:
+                continue
+            for line in status.splitlines():
+                if line.startswith("VmHWM:"):
+                    out[rid] = int(line.split()[1]) / 1024
+        return out
 
     def stderr_tail(self, rid: int, lines: int = 5) -> str:
         try:
@@ -140,10 +154,17 @@ def serve(config: Config, out: Path, *, spawn: bool, listen: str | None = None,
                 recorder.event(0, "info", f"{len(config.ids)} robots alive; running")
                 say(f"running: {len(config.ids)} robots alive after {outcome.launch_s:.2f} s "
                     f"(run id {run_id})")
+
+                def on_progress(k: int, total: int) -> None:
+                    if robots and k % 500 == 0:  # VmHWM is a peak: late samples suffice
+                        outcome.robot_peak_rss_mb.update(robots.peak_rss_mb())
+                    if progress:
+                        progress(k, total)
+
                 result = world.run(barrier_timeout_s=config.emulator.barrier_timeout_s,
                                    policy=config.emulator.on_timeout,
                                    exited=robots.exited if robots else None,
-                                   progress=progress)
+                                   progress=on_progress)
                 outcome.result = result
                 if result.error:
                     outcome.error = result.error

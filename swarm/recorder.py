@@ -19,6 +19,7 @@ version, wall-clock start) and, at close, ``summary``.
 from __future__ import annotations
 
 import json
+import math
 import time
 from collections import deque
 from pathlib import Path
@@ -34,7 +35,7 @@ from swarm import __version__
 from swarm.config import Config
 from swarm.geometry import yaw_quaternion
 
-_NUMBER = {"type": "number"}
+_NUMBER = {"type": ["number", "null"]}  # null: NaN (a held robot)
 _SCHEMAS = {
     "swarm.Command": {"v": _NUMBER, "omega": _NUMBER},
     "swarm.Telemetry": {k: _NUMBER for k in
@@ -47,6 +48,21 @@ LEVELS = {"debug": fm.LogLevel.Debug, "info": fm.LogLevel.Info,
           "warning": fm.LogLevel.Warning, "error": fm.LogLevel.Error}
 _PALETTE = [(0.90, 0.30, 0.24), (0.20, 0.60, 0.86), (0.18, 0.80, 0.44), (0.95, 0.61, 0.07),
             (0.61, 0.35, 0.71), (0.10, 0.74, 0.61), (0.91, 0.49, 0.13), (0.36, 0.43, 0.50)]
+
+
+def _num(x: float) -> str:
+    """A float as JSON text; NaN and infinities (no JSON form) become null."""
+    x = float(x)  # repr of a numpy float is "np.float64(...)"
+    return repr(x) if math.isfinite(x) else "null"
+
+
+def _json_object(keys: tuple[str, ...]) -> str:
+    """A %-template for a flat JSON object of numbers with these keys."""
+    return "{" + ",".join(f'"{k}":%s' for k in keys) + "}"
+
+
+_COMMAND_JSON = _json_object(("v", "omega"))
+_TELEMETRY_JSON = _json_object(TELEMETRY_FIELDS)
 
 
 def _json_schema(name: str) -> foxglove.Schema:
@@ -140,11 +156,12 @@ class Recorder:
                                           pose=_pose(*p[self.n])), log_time=ns)
         vs, ws = np.asarray(v).tolist(), np.asarray(omega).tolist()
         tel = [np.asarray(getattr(telemetry, f)).tolist() for f in TELEMETRY_FIELDS]
+        # JSON text built directly: 3x cheaper than dicts through json.dumps
         for r in range(self.n):
-            self._cmd[r].log({"v": vs[r], "omega": ws[r]}, log_time=ns)
-            self._tel[r].log({f: col[r] for f, col in zip(TELEMETRY_FIELDS, tel, strict=True)},
-                             log_time=ns)
-        self._err.log({"rms": rms_value, "errors": errors.tolist()}, log_time=ns)
+            self._cmd[r].log(_COMMAND_JSON % (_num(vs[r]), _num(ws[r])), log_time=ns)
+            self._tel[r].log(_TELEMETRY_JSON % tuple(_num(col[r]) for col in tel), log_time=ns)
+        errors_json = ",".join(map(_num, errors.tolist()))
+        self._err.log(f'{{"rms":{_num(rms_value)},"errors":[{errors_json}]}}', log_time=ns)
         if k % self._scene_every == 0:
             for trail, (x, y, _) in zip(self._trails, p, strict=True):
                 trail.append((x, y))

@@ -1,0 +1,202 @@
+"""Benchmark `swarm run` against two baselines measured in the same process.
+
+    python tools/bench_emulator.py                       # N = 6, 20, 50, 100; paper case
+    python tools/bench_emulator.py --robots 6 20 --ticks 1000 --no-paper
+
+For each N (a chain 0 <- 1 <- ... <- N-1, tracking reference, dt = 0.01 s):
+- engine: the in-process engine with recording (swarm.engine.simulate + Recorder);
+- bare:   a bare zenoh lockstep round trip with the same processes and message
+          pattern — the world (router) puts one Sensor per robot per tick, each robot
+          waits for it and for its in-neighbour's previous Report, answers with one
+          Report — but no control and no logging: the floor the emulator can approach;
+- run:    the emulator (swarm.launcher.serve: world + one process per robot).
+It prints ticks/s, the real-time factor, run/bare and run/engine ratios, the robots'
+peak RSS and the time from launch to the first tick; then the paper case end to end
+(`swarm run configs/hexagon_tracking.toml`, 6,000 ticks, launch and shutdown included)
+and the targets of issue 3 with PASS/MISS. Every child is ended by PID.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import queue
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from swarm import messages as m
+from swarm import transport as t
+from swarm.config import config_from_dict
+from swarm.engine import simulate
+from swarm.launcher import serve
+from swarm.recorder import Recorder
+from swarm.scenarios import chain
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+# ----------------------------------------------------------------------------- bare floor
+def bare_robot(robot: int, parent: int, endpoint: str, run_id: str) -> None:
+    """Child: answer Sensor k once the parent's Report k-1 is in (parent -1: none)."""
+    keys = t.Keys(run_id)
+    inbox: queue.SimpleQueue = queue.SimpleQueue()
+    counters = t.Counters()
+    with t.Node(t.zenoh_config("client", connect=[endpoint])) as node:
+        node.subscribe(keys.sensor(robot), t.decoding(inbox.put, counters))
+        node.subscribe(keys.control(), t.decoding(inbox.put, counters))
+        if parent >= 0:
+            node.subscribe(keys.report(parent), t.decoding(inbox.put, counters))
+        node.watch_alive(keys.world_alive(), lambda _k, alive: alive or inbox.put(None))
+        pub = node.publisher(keys.report(robot))
+        node.declare_alive(keys.robot_alive(robot))
+        sensors, reports, k = set(), set(), 0
+        while True:
+            msg = inbox.get(timeout=30.0)
+            if msg is None or isinstance(msg, m.Control):
+                return
+            (sensors if isinstance(msg, m.Sensor) else reports).add(msg.tick)
+            while k in sensors and (parent < 0 or k == 0 or k - 1 in reports):
+                pub.put(m.encode(m.Report(k, robot, *[0.0] * 11)))
+                sensors.discard(k)
+                reports.discard(k - 1)
+                k += 1
+
+
+def bare(n: int, ticks: int) -> dict:
+    """The bare lockstep round trip for a chain of n robots; returns ticks/s."""
+    keys = t.Keys(t.new_run_id())
+    endpoint = f"tcp/127.0.0.1:{t.free_tcp_port()}"
+    counters = t.Counters()
+    state = {"tick": -1, "count": 0}
+    import threading
+
+    done, lock = threading.Event(), threading.Lock()
+
+    def on_report(msg: m.Report) -> None:
+        with lock:
+            if msg.tick == state["tick"]:
+                state["count"] += 1
+                if state["count"] == n:
+                    done.set()
+
+    children: list[subprocess.Popen] = []
+    sensor = m.encode(m.Sensor(0, 0, 0.0, 0.0, 0.0, (m.Reading(0, 1.0, 2.0, 0.1),)))
+    try:
+        with t.Node(t.zenoh_config("router", listen=[endpoint])) as node:
+            pubs = [node.publisher(keys.sensor(i)) for i in range(n)]
+            control = node.publisher(keys.control())
+            node.subscribe(keys.all_reports(), t.decoding(on_report, counters))
+            node.declare_alive(keys.world_alive())
+            launched = time.perf_counter()
+            for i in range(n):
+                children.append(subprocess.Popen(
+                    [sys.executable, __file__, "--child", str(i), str(i - 1), endpoint,
+                     keys.run_id], stdin=subprocess.DEVNULL))
+            missing = node.wait_alive(keys.all_robots_alive(),
+                                      {keys.robot_alive(i) for i in range(n)}, timeout=60.0)
+            if missing:
+                raise RuntimeError(f"bare robots not alive: {sorted(missing)}")
+            ready_s = time.perf_counter() - launched
+            start = time.perf_counter()
+            for k in range(ticks):
+                with lock:
+                    state["tick"], state["count"] = k, 0
+                    done.clear()
+                for pub in pubs:
+                    pub.put(sensor[:2] + k.to_bytes(4, "little") + sensor[6:])
+                if not done.wait(10.0):
+                    raise RuntimeError(f"bare tick {k}: {state['count']}/{n} replies")
+            elapsed = time.perf_counter() - start
+            control.put(m.encode(m.Control(ticks, m.STOP)))
+    finally:
+        for c in children:
+            try:
+                c.wait(timeout=3.0)
+            except subprocess.TimeoutExpired:
+                c.kill()
+                c.wait()
+    return {"ticks_per_s": ticks / elapsed, "ready_s": ready_s}
+
+
+# ----------------------------------------------------------------------------- the others
+def engine(cfg, tmp: Path) -> dict:
+    start = time.perf_counter()
+    with Recorder(tmp / "engine.mcap", cfg, engine="inprocess") as rec:
+        simulate(cfg, rec)
+    return {"ticks_per_s": cfg.run.ticks / (time.perf_counter() - start)}
+
+
+def emulator(cfg, tmp: Path) -> dict:
+    start = time.perf_counter()
+    outcome = serve(cfg, tmp / "run.mcap", spawn=True)
+    wall = time.perf_counter() - start
+    if outcome.exit_code != 0:
+        raise RuntimeError(f"swarm run failed: {outcome.error}")
+    ticking = wall - outcome.launch_s
+    return {"ticks_per_s": cfg.run.ticks / ticking, "launch_s": outcome.launch_s,
+            "rss_mb": max(outcome.robot_peak_rss_mb.values(), default=float("nan")),
+            "wall_s": wall}
+
+
+def paper_end_to_end(tmp: Path) -> float:
+    """Wall seconds of `swarm run` on the paper case as a user runs it."""
+    start = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "swarm", "run",
+                    str(ROOT / "configs" / "hexagon_tracking.toml"), "--out",
+                    str(tmp / "paper.mcap"), "--no-progress"], check=True,
+                   stdout=subprocess.DEVNULL)
+    return time.perf_counter() - start
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--robots", type=int, nargs="+", default=[6, 20, 50, 100])
+    parser.add_argument("--ticks", type=int, default=2000)
+    parser.add_argument("--no-paper", action="store_true", help="skip the paper case")
+    parser.add_argument("--child", nargs=4, help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.child:
+        robot, parent, endpoint, run_id = args.child
+        bare_robot(int(robot), int(parent), endpoint, run_id)
+        return
+    print(f"machine: {os.cpu_count()} cores, Python {sys.version.split()[0]}")
+    print(f"{'N':>4} {'ticks':>6} {'engine t/s':>10} {'bare t/s':>9} {'run t/s':>8} "
+          f"{'x real':>7} {'run/bare':>8} {'run/eng':>8} {'launch s':>8} {'RSS MB':>7}")
+    targets = []
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        for n in args.robots:
+            ticks = args.ticks if n <= 50 else max(500, args.ticks // 2)
+            cfg = config_from_dict(chain(n, duration_s=ticks * 0.01), f"chain{n}")
+            e, b, r = engine(cfg, tmp), bare(n, ticks), emulator(cfg, tmp)
+            rt = r["ticks_per_s"] * cfg.run.dt_s
+            ratio = r["ticks_per_s"] / b["ticks_per_s"]
+            print(f"{n:>4} {ticks:>6} {e['ticks_per_s']:>10.0f} {b['ticks_per_s']:>9.0f} "
+                  f"{r['ticks_per_s']:>8.0f} {rt:>7.2f} {ratio:>8.2f} "
+                  f"{r['ticks_per_s'] / e['ticks_per_s']:>8.2f} {r['launch_s']:>8.2f} "
+                  f"{r['rss_mb']:>7.1f}", flush=True)
+            targets.append((f"N={n}: run within 1.3x of bare (run/bare >= 0.77)",
+                            ratio >= 1 / 1.3, f"{ratio:.2f}"))
+            targets.append((f"N={n}: robot RSS <= 35 MB", r["rss_mb"] <= 35,
+                            f"{r['rss_mb']:.1f} MB"))
+            if n == 50:
+                targets.append(("N=50: launch to first tick <= 3 s", r["launch_s"] <= 3,
+                                f"{r['launch_s']:.2f} s"))
+            if n == 100:
+                targets.append(("N=100: >= 0.5x real time", rt >= 0.5, f"{rt:.2f}x"))
+        if not args.no_paper:
+            wall = paper_end_to_end(tmp)
+            print(f"paper case end to end (6 robots, 6,000 ticks): {wall:.2f} s wall = "
+                  f"{60.0 / wall:.1f}x real time")
+            targets.append(("paper case >= 10x real time end to end", 60.0 / wall >= 10,
+                            f"{60.0 / wall:.1f}x"))
+    print("targets:")
+    for name, ok, value in targets:
+        print(f"  {'PASS' if ok else 'MISS'}  {name}: {value}")
+
+
+if __name__ == "__main__":
+    main()
