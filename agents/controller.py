@@ -1,39 +1,53 @@
-"""The formation controller of the paper, vectorised over robots (pure: no I/O, no clocks).
+"""The formation controller of the paper, one robot at a time (pure Python: no I/O, no
+clocks, no numpy).
 
-One :class:`FormationController` serves n robots: the in-process engine builds it for
-the whole swarm, a robot process for itself alone (n = 1). Both call :meth:`step` with
-the same kind of arrays, so both run exactly this code.
+The in-process engine holds one :class:`RobotController` per robot and a robot process
+holds its own; both call :meth:`RobotController.step` with the same plain floats, so
+both run exactly this code and get bit-identical commands. Plain ``math`` is used on
+purpose: per robot it is ~20x cheaper than numpy on arrays of one, and a robot process
+that never imports numpy is ~15 MB smaller (docs/PERFORMANCE.md).
 
 Per tick, robot i knows only (CONTROL.md, DESIGN.md "What travels"):
 - its own compass heading theta_i;
-- for each in-neighbour j (edge e, j in N_i, the virtual reference for the leader): the
-  position of j in i's BODY frame and the relative heading wrap(theta_j - theta_i);
-- what j broadcast: its applied (v_j, omega_j) and its reference-velocity estimate
-  (for the virtual reference: v_d, omega_d for both).
+- for each in-neighbour j (j in N_i; the virtual reference for the leader): j's position
+  in i's BODY frame and the relative heading wrap(theta_j - theta_i);
+- what j reported: its applied (v_j, omega_j) and its reference-velocity estimate (for
+  the virtual reference: v_d, omega_d for both).
 From these it forms, in axes aligned with the world frame but without any global
-position, the error to its reference (6), the polar errors rho, phi, alpha, the
-reference heading error theta~ and the reference velocity (7), then applies one of the
-laws (12)-(13)/(16), (20)-(21)/(23) or (25)-(28) with z_i from (24).
+position, the error to its reference (6), the polar errors rho, phi, alpha, the heading
+error theta~ and the reference velocity (7), and applies one of the laws (12)-(13)/(16),
+(20)-(21)/(23) or (25)-(28) with z_i from (24).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
-
-import numpy as np
-
-from swarm.geometry import sinc, wrap
+from typing import NamedTuple
 
 LAWS = ("unified", "regulation", "tracking")
+PI = math.pi
+TWO_PI = 2.0 * math.pi
+
+
+def wrap(angle: float) -> float:
+    """Wrap an angle (rad) into (-pi, pi]; math.remainder is exact."""
+    r = math.remainder(angle, TWO_PI)
+    return PI if r <= -PI else r
+
+
+def sinc(x: float) -> float:
+    """Unnormalised sinc: sin(x)/x, sinc(0) = 1."""
+    return math.sin(x) / x if x != 0.0 else 1.0
 
 
 @dataclass(frozen=True)
 class Gains:
-    """Controller parameters; k1, k2, lambda2 are (n,) arrays (per-robot overrides)."""
+    """One robot's controller parameters."""
 
-    k1: np.ndarray
-    k2: np.ndarray
-    lambda2: np.ndarray
+    k1: float = 1.0
+    k2: float = 1.0
+    lambda2: float = 1.0
     law: str = "unified"
     z_source: str = "neighbors"  # neighbors: (24) with (7); reference: leader's, propagated
     z_gain: float = 1.0  # gamma in dz/dt = -gamma (|.| + |.|) z; 1 is the paper
@@ -41,109 +55,92 @@ class Gains:
     dt_s: float = 0.01  # zero-order-hold step, for integrating z exactly
 
 
-@dataclass(frozen=True)
-class Output:
-    """Commands, broadcast and telemetry of one tick, each (n,)."""
+class Output(NamedTuple):
+    """One robot's command, broadcast and telemetry for one tick."""
 
-    v: np.ndarray
-    omega: np.ndarray
-    ref_v: np.ndarray  # reference-velocity estimate r_i to broadcast
-    ref_omega: np.ndarray
-    rho: np.ndarray
-    phi: np.ndarray
-    alpha: np.ndarray
-    theta_err: np.ndarray
-    z: np.ndarray  # the z_i used this tick
-    v_bar: np.ndarray
-    omega_bar: np.ndarray
+    v: float
+    omega: float
+    ref_v: float  # reference-velocity estimate r_i to broadcast
+    ref_omega: float
+    rho: float
+    phi: float
+    alpha: float
+    theta_err: float
+    z: float  # the z_i used this tick
+    v_bar: float
+    omega_bar: float
 
 
 def regulation_law(rho, phi, alpha, theta_err, at_zero, k1, k2, lam2):
-    """(12)-(13), switched to (16) where at_zero (rho = 0). Returns (v, omega)."""
-    v = -k1 * rho * np.cos(alpha)
-    w = -k2 * alpha - k1 * sinc(2 * alpha) * (alpha - lam2 * phi)
-    if at_zero.any():
-        v = np.where(at_zero, 0.0, v)
-        w = np.where(at_zero, -k2 * theta_err - k1 * sinc(2 * theta_err) * theta_err, w)
-    return v, w
+    """(12)-(13), or (16) at rho = 0. Returns (v, omega)."""
+    if at_zero:
+        return 0.0, -k2 * theta_err - k1 * sinc(2.0 * theta_err) * theta_err
+    return (-k1 * rho * math.cos(alpha),
+            -k2 * alpha - k1 * sinc(2.0 * alpha) * (alpha - lam2 * phi))
 
 
 def tracking_law(rho, alpha, theta_err, at_zero, v_bar, w_bar, k1, k2):
-    """(20)-(21), switched to (23) where at_zero. Returns (v, omega)."""
-    v = v_bar - k1 * rho * np.cos(alpha)
-    if at_zero.any():
-        v = np.where(at_zero, v_bar, v)
+    """(20)-(21), or (23) at rho = 0. Returns (v, omega)."""
+    v = v_bar if at_zero else v_bar - k1 * rho * math.cos(alpha)
     return v, w_bar - k2 * theta_err
 
 
 def unified_law(rho, phi, alpha, theta_err, at_zero, v_bar, w_bar, z, k1, k2, lam2):
-    """(25)-(26), switched to (27)-(28) where at_zero. Returns (v, omega)."""
-    v = v_bar - k1 * rho * np.cos(alpha)
-    w = -z * (k2 * alpha + k1 * sinc(2 * alpha) * (alpha - lam2 * phi))
-    if at_zero.any():
-        v = np.where(at_zero, v_bar, v)
-        w = np.where(at_zero, -z * k1 * sinc(2 * theta_err) * theta_err, w)
-    return v, w_bar - k2 * theta_err + w
+    """(25)-(26), or (27)-(28) at rho = 0. Returns (v, omega)."""
+    if at_zero:
+        return v_bar, w_bar - k2 * theta_err - z * k1 * sinc(2.0 * theta_err) * theta_err
+    return (v_bar - k1 * rho * math.cos(alpha),
+            w_bar - k2 * theta_err
+            - z * (k2 * alpha + k1 * sinc(2.0 * alpha) * (alpha - lam2 * phi)))
 
 
-class FormationController:
-    """The controller of n robots whose in-edges are given once.
+class RobotController:
+    """The controller of one robot whose in-edges are given once.
 
-    owner: (E,) index 0..n-1 of the robot each edge belongs to, non-decreasing, every
-    robot with at least one edge; weight: (E,) a_ij; offset: (E, 2) world-frame d_ij.
-    State (kept between ticks): the continuous phi_i and z_i.
-    Planar vectors are complex numbers x + iy throughout (one op rotates a vector).
+    weights: a_ij of its in-edges; offsets: their world-frame d_ij (dx, dy) in m, in
+    the order the readings will come. State between ticks: the continuous phi_i and z_i.
     """
 
-    def __init__(self, owner, weight, offset, gains: Gains):
-        owner = np.asarray(owner, dtype=np.int64)
-        self.n = len(gains.k1)
-        if len(owner) == 0 or np.any(np.diff(owner) < 0) or owner[0] != 0 \
-                or set(owner.tolist()) != set(range(self.n)):
-            raise ValueError("owner must be sorted and give every robot at least one edge")
-        weight = np.asarray(weight, dtype=float)
-        self._starts = np.flatnonzero(np.r_[True, np.diff(owner) > 0])
-        self._owner = owner
-        self._norm = (weight / np.add.reduceat(weight, self._starts)[owner])[:, None]
-        offset = np.asarray(offset, dtype=float).reshape(-1, 2)
-        self._offset = offset[:, 0] + 1j * offset[:, 1]
+    def __init__(self, weights, offsets, gains: Gains):
+        if not weights or len(weights) != len(offsets) or min(weights) <= 0:
+            raise ValueError("a robot needs at least one in-edge with a positive weight")
+        total = math.fsum(weights)
+        self._edges = [(w / total, complex(dx, dy)) for w, (dx, dy) in
+                       zip(weights, offsets, strict=True)]
         self.gains = gains
-        self.phi = np.zeros(self.n)
-        self.phi_valid = np.zeros(self.n, dtype=bool)
-        self.z = np.ones(self.n)
-        self._cols = np.empty((len(owner), 4), dtype=complex)  # averaged by (6)/(7)
+        self.phi = 0.0
+        self.phi_valid = False  # phi is re-initialised when rho leaves 0
+        self.z = 1.0
 
-    def step(self, heading, rel_pos, rel_heading, nb) -> Output:
-        """One tick.
+    def step(self, heading: float, readings, reports) -> Output:
+        """One tick; advances phi and z.
 
-        heading: (n,) own compass heading, rad; rel_pos: (E,) complex, in-neighbour's
-        position in the BODY frame, m; rel_heading: (E,) wrap(theta_j - theta_i), rad;
-        nb: (E, 4) what each in-neighbour broadcast: v, omega, ref_v, ref_omega.
-        Returns an :class:`Output` and advances phi and z.
+        heading: own compass heading, rad. readings: per in-edge (rel_x, rel_y,
+        rel_heading) with rel_x, rel_y the neighbour's position in the BODY frame (m)
+        and rel_heading = wrap(theta_j - theta_i). reports: per in-edge what the
+        neighbour reported, (v, omega, ref_v, ref_omega).
         """
         g = self.gains
-        cols = self._cols
-        # (p_j + d_ij) - p_i in world-aligned axes: rotate the body-frame reading by theta_i
-        cols[:, 0] = np.exp(1j * heading)[self._owner] * rel_pos + self._offset
-        cols[:, 1] = np.exp(1j * rel_heading)  # circular mean of headings
-        cols[:, 2] = nb[:, 0] + 1j * nb[:, 1]  # (v_j, omega_j) for (7)
-        cols[:, 3] = nb[:, 2] + 1j * nb[:, 3]  # reference-velocity estimates
-        avg = np.add.reduceat(cols * self._norm, self._starts, axis=0)
-        err = -avg[:, 0]  # p_i - pbar_i, world-aligned axes
-        rho = np.abs(err)
-        theta_err = wrap(-np.angle(avg[:, 1]))  # theta_i - thetabar_i
-        v_bar, w_bar = avg[:, 2].real, avg[:, 2].imag
-        ref_v, ref_w = avg[:, 3].real, avg[:, 3].imag
-
+        rot = complex(math.cos(heading), math.sin(heading))
+        pos = head = vel = ref = 0j
+        for (w, d), (rx, ry, rh), (v, om, rv, rom) in zip(self._edges, readings, reports,
+                                                          strict=True):
+            pos += w * (rot * complex(rx, ry) + d)  # (p_j + d_ij) - p_i, world-aligned axes
+            head += w * complex(math.cos(rh), math.sin(rh))  # circular mean of headings
+            vel += w * complex(v, om)  # (7)
+            ref += w * complex(rv, rom)
+        rho = abs(pos)  # |p_i - pbar_i|
+        theta_err = wrap(-math.atan2(head.imag, head.real))  # theta_i - thetabar_i
+        v_bar, w_bar = vel.real, vel.imag
         at_zero = rho < g.rho_eps
-        # phi = psi - thetabar = (psi - theta_i) + theta~, kept continuous along the trajectory
-        raw = wrap(np.angle(err) - heading + theta_err)
-        phi = np.where(self.phi_valid, self.phi + wrap(raw - self.phi), raw)
-        if at_zero.any():
-            phi = np.where(at_zero, 0.0, phi)
+        if at_zero:
+            phi = 0.0
+        else:
+            # phi = psi - thetabar = (psi - theta_i) + theta~, kept continuous
+            raw = wrap(math.atan2(-pos.imag, -pos.real) - heading + theta_err)
+            phi = self.phi + wrap(raw - self.phi) if self.phi_valid else raw
         alpha = theta_err - phi
         z = self.z
-
         if g.law == "regulation":
             v, w_cmd = regulation_law(rho, phi, alpha, theta_err, at_zero, g.k1, g.k2, g.lambda2)
         elif g.law == "tracking":
@@ -151,19 +148,26 @@ class FormationController:
         else:
             v, w_cmd = unified_law(rho, phi, alpha, theta_err, at_zero, v_bar, w_bar, z,
                                    g.k1, g.k2, g.lambda2)
+        drive = vel if g.z_source == "neighbors" else ref
+        self.z = z * math.exp(-g.z_gain * g.dt_s * (abs(drive.real) + abs(drive.imag)))
+        self.phi, self.phi_valid = phi, not at_zero
+        return Output(v, w_cmd, ref.real, ref.imag, rho, phi, alpha, theta_err, z, v_bar,
+                      w_bar)
 
-        drive = avg[:, 2] if g.z_source == "neighbors" else avg[:, 3]
-        self.z = z * np.exp(-g.z_gain * g.dt_s * (np.abs(drive.real) + np.abs(drive.imag)))
-        self.phi, self.phi_valid = phi, ~at_zero
-        return Output(v=v, omega=w_cmd, ref_v=ref_v, ref_omega=ref_w, rho=rho, phi=phi,
-                      alpha=alpha, theta_err=theta_err, z=z, v_bar=v_bar, omega_bar=w_bar)
 
-
-def gains_for(config, indices=None) -> Gains:
-    """Gains of the robots at ``indices`` (config order; all by default) from a Config."""
+def gains_for(config, robot_id: int) -> Gains:
+    """The gains of robot ``robot_id`` from a Config (per-robot overrides applied)."""
     ctl = config.controller
-    idx = list(range(len(config.robots))) if indices is None else list(indices)
-    pick = lambda name: np.array([config.gains(name)[k] for k in idx], dtype=float)  # noqa: E731
+    robot = next(r for r in config.robots if r.id == robot_id)
+    pick = lambda name: getattr(robot, name) if getattr(robot, name) is not None \
+        else getattr(ctl, name)  # noqa: E731
     return Gains(k1=pick("k1"), k2=pick("k2"), lambda2=pick("lambda2"), law=ctl.law,
                  z_source=ctl.z_source, z_gain=ctl.z_gain, rho_eps=ctl.rho_eps,
                  dt_s=config.run.dt_s)
+
+
+def controller_for(config, robot_id: int) -> RobotController:
+    """Robot ``robot_id``'s controller, its in-edges in the order of Config.in_edges."""
+    edges = config.in_edges(robot_id)
+    return RobotController([e.weight for e in edges], [e.offset for e in edges],
+                           gains_for(config, robot_id))

@@ -21,9 +21,7 @@ import sys
 import threading
 from pathlib import Path
 
-import numpy as np
-
-from agents.controller import FormationController, gains_for
+from agents.controller import controller_for
 from swarm import messages as m
 from swarm.config import Config, config_from_dict, load_config
 
@@ -44,16 +42,10 @@ class RobotLogic:
     def __init__(self, config: Config, robot_id: int):
         if robot_id not in config.ids:
             raise ValueError(f"robot {robot_id} is not in {config.name} (robots: {config.ids})")
-        graph = config.graph()
-        index = config.ids.index(robot_id)
-        edges = graph.in_edges(index)
-        n = graph.n
         self.id = robot_id
-        self.sources = [m.REFERENCE if s == n else config.ids[s] for s in graph.src[edges]]
+        self.sources = [e.source for e in config.in_edges(robot_id)]
         self.in_neighbors = {s for s in self.sources if s != m.REFERENCE}
-        self.controller = FormationController(np.zeros(len(edges), dtype=np.int64),
-                                              graph.weight[edges], graph.offset[edges],
-                                              gains_for(config, [index]))
+        self.controller = controller_for(config, robot_id)
         self.next_tick: int | None = None  # set by the first sensor message
         self._first = True
         self._sensors: dict[int, m.Sensor] = {}
@@ -104,18 +96,13 @@ class RobotLogic:
                 b = self._reports.pop((r.source, k - 1), None)
                 rows.append((0.0, 0.0, 0.0, 0.0) if b is None or r.held
                             else (b.v, b.omega, b.ref_v, b.ref_omega))
-        readings = sensor.neighbors
-        rel = np.array([r.rel_x for r in readings]) + 1j * np.array([r.rel_y for r in readings])
-        out = self.controller.step(np.array([sensor.heading]), rel,
-                                   np.array([r.rel_heading for r in readings]), np.array(rows))
+        out = self.controller.step(sensor.heading, [(r.rel_x, r.rel_y, r.rel_heading)
+                                                    for r in sensor.neighbors], rows)
         self.next_tick = k + 1
         self._first = False
         for key in [key for key in self._reports if key[1] < k]:
             del self._reports[key]
-        f = lambda a: float(a[0])  # noqa: E731
-        return m.Report(k, self.id, f(out.v), f(out.omega), f(out.ref_v), f(out.ref_omega),
-                        f(out.rho), f(out.phi), f(out.alpha), f(out.theta_err), f(out.z),
-                        f(out.v_bar), f(out.omega_bar), self.dropped + transport_dropped)
+        return m.Report(k, self.id, *out, self.dropped + transport_dropped)
 
 
 def run_robot(config: Config, robot_id: int, connect: list[str], run_id: str,

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import copy
 import difflib
+import functools
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -18,7 +19,7 @@ from typing import Any
 
 from swarm.errors import ConfigError
 from swarm.reference import KINDS, Constant, Signal, assumption_case, mean_abs_rate
-from swarm.topology import Graph, bfs_depths
+from swarm.topology import REFERENCE, InEdge, bfs_depths
 
 LAWS = ("unified", "regulation", "tracking")
 Z_SOURCES = ("neighbors", "reference")
@@ -138,10 +139,18 @@ class Config:
         targets = {e.target for e in self.edges}
         return next(r.id for r in self.robots if r.id not in targets)
 
-    def graph(self) -> Graph:
-        index = {rid: k for k, rid in enumerate(self.ids)}
-        edges = [(index[e.source], index[e.target], e.weight, e.offset) for e in self.edges]
-        return Graph.build(len(self.robots), self.leader_index, edges)
+    def in_edges(self, robot_id: int) -> list[InEdge]:
+        """The edges robot ``robot_id`` listens on, in the one order every part uses:
+        the virtual reference first (leader only), then the config's edge order."""
+        return self._in_edges[robot_id]
+
+    @functools.cached_property
+    def _in_edges(self) -> dict[int, list[InEdge]]:
+        out = {rid: [] for rid in self.ids}
+        out[self.leader_id].append(InEdge(REFERENCE, 1.0, (0.0, 0.0)))
+        for e in self.edges:
+            out[e.target].append(InEdge(e.source, e.weight, e.offset))
+        return out
 
     def depths(self) -> list[int | None]:
         index = {rid: k for k, rid in enumerate(self.ids)}

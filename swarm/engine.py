@@ -1,10 +1,10 @@
 """The in-process engine: the whole swarm in one process, lockstep semantics of DESIGN.md.
 
 At tick k every robot uses its tick-k readings (body frame, own heading) and its
-in-neighbours' tick-(k-1) broadcasts; the leader's "neighbour" is the virtual reference,
-whose (v_d, omega_d) at t_k arrive with the readings. Robots run one
-:class:`agents.controller.FormationController` (vectorised over all of them), the code a
-robot process runs for itself, then the world integrates [t_k, t_k+1).
+in-neighbours' tick-(k-1) reports; the leader's "neighbour" is the virtual reference,
+whose (v_d, omega_d) at t_k arrive with the readings. Each robot runs its own
+:class:`agents.controller.RobotController` on plain floats — the very code and inputs
+a robot process has — then the world integrates [t_k, t_k+1) (vectorised).
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agents.controller import FormationController, gains_for
+from agents.controller import controller_for
 from swarm.config import Config
 from swarm.metrics import rms, settling_time
 from swarm.recorder import Recorder
@@ -58,11 +58,12 @@ def simulate(config: Config, recorder: Recorder | None = None, *, keep_poses: bo
     early with ``interrupted=True`` (the caller still closes the recorder).
     """
     world = WorldModel(config)
-    g, n = world.graph, world.n
-    ctl = FormationController(g.dst, g.weight, g.offset, gains_for(config))
+    n = world.n
+    robots = [(controller_for(config, rid), s, e, world.src[s:e].tolist())
+              for rid, (s, e) in zip(config.ids, world.spans, strict=True)]
     ticks = config.run.ticks
-    # what each robot broadcast last tick: v, omega, ref_v, ref_omega; row n = virtual
-    board = np.zeros((n + 1, 4))
+    # each robot's last report (v, omega, ref_v, ref_omega); row n: the virtual reference
+    board = [(0.0, 0.0, 0.0, 0.0)] * (n + 1)
     t = np.arange(ticks) * config.run.dt_s
     rms_series = np.zeros(ticks)
     poses = np.zeros((ticks, n, 3)) if keep_poses else None
@@ -73,18 +74,20 @@ def simulate(config: Config, recorder: Recorder | None = None, *, keep_poses: bo
             v_d, w_d = world.reference_velocity()
             heading, rel_pos, rel_heading = world.sense()
             board[n] = (v_d, w_d, v_d, w_d)
-            out = ctl.step(heading, rel_pos, rel_heading, board[g.src])
+            heading = heading.tolist()
+            readings = list(zip(rel_pos.real.tolist(), rel_pos.imag.tolist(),
+                                rel_heading.tolist(), strict=True))
+            outs = [ctl.step(heading[i], readings[s:e], [board[j] for j in src])
+                    for i, (ctl, s, e, src) in enumerate(robots)]
             refs = world.references()
             errors = world.formation_errors(refs)
             rms_series[k] = rms(errors)
             if poses is not None:
                 poses[k] = world.poses[:n]
             if recorder is not None:
-                recorder.tick(k, world.poses, refs, out.v, out.omega, out,
-                              errors, rms_series[k])
-            world.advance(out.v, out.omega)
-            board[:n, 0], board[:n, 1] = out.v, out.omega
-            board[:n, 2], board[:n, 3] = out.ref_v, out.ref_omega
+                recorder.tick(k, world.poses, refs, outs, errors, rms_series[k])
+            world.advance([o.v for o in outs], [o.omega for o in outs])
+            board[:n] = [o[:4] for o in outs]
             if progress is not None and k % 100 == 0:
                 progress(k, ticks)
         k = ticks

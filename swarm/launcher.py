@@ -180,6 +180,8 @@ def serve(config: Config, out: Path, *, spawn: bool, listen: str | None = None,
                     outcome.exit_code = EXIT_OK
                 if robots:  # while the router is up: they are leaving on STOP
                     outcome.robot_exit_codes = robots.stop()
+                else:  # robots started by hand: let them hear STOP before the router goes
+                    node.wait_gone(keys.all_robots_alive(), timeout=2.0)
         except KeyboardInterrupt:
             outcome.exit_code = EXIT_SIGTERM if sig["signal"] else EXIT_SIGINT
             outcome.error = outcome.error or "interrupted before the first tick"

@@ -129,20 +129,24 @@ def read_formation(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray
 
 
 def read_poses(path: str | Path, ids: list[int]) -> dict[int, np.ndarray]:
-    """Robot id -> (K, 6) rows t, x, y, theta, v, omega (theta wrapped into (-pi, pi])."""
-    pose_topic = {f"/robots/{i}/pose": i for i in ids}
+    """Robot id -> (K, 6) rows t, x, y, theta, v, omega (theta wrapped into (-pi, pi]).
+
+    Poses come from /robots/poses (foxglove.PosesInFrame, robots in ``ids`` order),
+    commands from /robots/<id>/command; a tick without a command has NaN v, omega.
+    """
+    rows: dict[int, dict[float, list[float]]] = {i: {} for i in ids}
+    for _, ts, msg in iter_protobuf(path, ["/robots/poses"]):
+        for rid, pose in zip(ids, msg.poses, strict=False):
+            q = pose.orientation
+            theta = float(wrap(2.0 * np.arctan2(q.z, q.w)))
+            rows[rid][ts] = [ts, pose.position.x, pose.position.y, theta, np.nan, np.nan]
     cmd_topic = {f"/robots/{i}/command": i for i in ids}
-    poses: dict[int, dict[float, list[float]]] = {i: {} for i in ids}
-    for topic, ts, msg in iter_protobuf(path, list(pose_topic)):
-        q = msg.pose.orientation
-        theta = float(wrap(2.0 * np.arctan2(q.z, q.w)))
-        poses[pose_topic[topic]][ts] = [ts, msg.pose.position.x, msg.pose.position.y, theta,
-                                        np.nan, np.nan]
     for topic, ts, msg in iter_json(path, list(cmd_topic)):
-        row = poses[cmd_topic[topic]].get(ts)
+        row = rows[cmd_topic[topic]].get(ts)
         if row is not None:
-            row[4], row[5] = msg["v"], msg["omega"]
-    return {i: np.array(sorted(rows.values())).reshape(-1, 6) for i, rows in poses.items()}
+            row[4] = np.nan if msg["v"] is None else msg["v"]
+            row[5] = np.nan if msg["omega"] is None else msg["omega"]
+    return {i: np.array(sorted(r.values())).reshape(-1, 6) for i, r in rows.items()}
 
 
 def formation_report(path: str | Path, threshold: float | None = None) -> dict[str, Any]:

@@ -2,7 +2,7 @@
 
 Topics (log time = publish time = simulated time, ns from t = 0):
 - ``/tf``                      foxglove.FrameTransforms: world -> robot_<id>, world -> reference
-- ``/robots/<id>/pose``        foxglove.PoseInFrame (frame ``world``)
+- ``/robots/poses``            foxglove.PosesInFrame: every robot, in robot order (``world``)
 - ``/reference/pose``          foxglove.PoseInFrame of the virtual leader (2)
 - ``/scene``                   foxglove.SceneUpdate: robots, their reference points (6),
                                graph edges, trails; at ``record.scene_rate_hz``
@@ -106,7 +106,7 @@ class Recorder:
         )
         ctx = self._ctx
         self._tf = fch.FrameTransformsChannel("/tf", context=ctx)
-        self._poses = [fch.PoseInFrameChannel(f"/robots/{i}/pose", context=ctx) for i in self.ids]
+        self._poses = fch.PosesInFrameChannel("/robots/poses", context=ctx)
         self._ref_pose = fch.PoseInFrameChannel("/reference/pose", context=ctx)
         self._scene = fch.SceneUpdateChannel("/scene", context=ctx)
         self._log = fch.LogChannel("/log", context=ctx)
@@ -122,9 +122,11 @@ class Recorder:
         rate = config.record.scene_rate_hz
         self._scene_every = max(1, int(round(1.0 / (rate * config.run.dt_s))))
         keep = max(2, int(round(config.record.trail_s * rate)) + 1)
-        self._trails = [deque(maxlen=keep) for _ in range(self.n + 1)]
-        g = config.graph()
-        self._edge_pairs = [(int(s), int(d)) for s, d in zip(g.src, g.dst, strict=True)]
+        self._trails = [deque(maxlen=keep) for _ in range(self.n + 1)]  # of fm.Point3
+        self._frames = [f"robot_{i}" for i in self.ids] + ["reference"]
+        index = {rid: k for k, rid in enumerate(self.ids)}
+        self._edge_pairs = [(index[e.source], index[e.target]) for e in config.edges]
+        self._edge_pairs.append((self.n, index[config.leader_id]))  # virtual -> leader
         self._writer.write_metadata("config", {
             "name": config.name, "json": json.dumps(config.raw, sort_keys=True)})
         run = {"seed": str(config.run.seed), "engine": engine, "version": __version__,
@@ -134,38 +136,39 @@ class Recorder:
         self.closed = False
 
     # --------------------------------------------------------------- per tick
-    def tick(self, k: int, poses: np.ndarray, refs: np.ndarray, v, omega, telemetry,
+    def tick(self, k: int, poses: np.ndarray, refs: np.ndarray, outputs,
              errors: np.ndarray, rms_value: float) -> None:
-        """Record tick k. poses: (n+1, 3) robots then the virtual reference; refs: (n, 2)
-        reference points pbar_i; v, omega: (n,); telemetry: object with (n,) arrays named
-        as TELEMETRY_FIELDS; errors: (n,)."""
+        """Record tick k. poses: (n+1, 3) robots then the virtual reference; refs: (n,)
+        complex reference points pbar_i; outputs: per robot an agents.controller.Output
+        (or a row in its field order: v, omega, ref_v, ref_omega, then TELEMETRY_FIELDS);
+        errors: (n,)."""
         ns = k * self._dt_ns
         stamp = _stamp(ns)
         p = poses.tolist()
-        frames = [f"robot_{i}" for i in self.ids] + ["reference"]
+        xs, ys = poses[:, 0].tolist(), poses[:, 1].tolist()
+        qz, qw = np.sin(0.5 * poses[:, 2]).tolist(), np.cos(0.5 * poses[:, 2]).tolist()
+        where = [fm.Vector3(x=x, y=y, z=0.0) for x, y in zip(xs, ys, strict=True)]
+        turn = [fm.Quaternion(x=0.0, y=0.0, z=z, w=w) for z, w in zip(qz, qw, strict=True)]
         self._tf.log(fm.FrameTransforms(transforms=[
             fm.FrameTransform(timestamp=stamp, parent_frame_id="world", child_frame_id=f,
-                              translation=fm.Vector3(x=x, y=y, z=0.0),
-                              rotation=fm.Quaternion(**dict(zip("xyzw", yaw_quaternion(th),
-                                                                strict=True))))
-            for f, (x, y, th) in zip(frames, p, strict=True)]), log_time=ns)
-        for ch, (x, y, th) in zip(self._poses, p, strict=False):
-            ch.log(fm.PoseInFrame(timestamp=stamp, frame_id="world", pose=_pose(x, y, th)),
-                   log_time=ns)
+                              translation=t, rotation=q)
+            for f, t, q in zip(self._frames, where, turn, strict=True)]), log_time=ns)
+        robot_poses = [fm.Pose(position=t, orientation=q)
+                       for t, q in zip(where, turn, strict=True)]
+        self._poses.log(fm.PosesInFrame(timestamp=stamp, frame_id="world",
+                                        poses=robot_poses[: self.n]), log_time=ns)
         self._ref_pose.log(fm.PoseInFrame(timestamp=stamp, frame_id="world",
-                                          pose=_pose(*p[self.n])), log_time=ns)
-        vs, ws = np.asarray(v).tolist(), np.asarray(omega).tolist()
-        tel = [np.asarray(getattr(telemetry, f)).tolist() for f in TELEMETRY_FIELDS]
+                                          pose=robot_poses[self.n]), log_time=ns)
         # JSON text built directly: 3x cheaper than dicts through json.dumps
-        for r in range(self.n):
-            self._cmd[r].log(_COMMAND_JSON % (_num(vs[r]), _num(ws[r])), log_time=ns)
-            self._tel[r].log(_TELEMETRY_JSON % tuple(_num(col[r]) for col in tel), log_time=ns)
+        for r, out in enumerate(outputs):
+            self._cmd[r].log(_COMMAND_JSON % (_num(out[0]), _num(out[1])), log_time=ns)
+            self._tel[r].log(_TELEMETRY_JSON % tuple(map(_num, out[4:11])), log_time=ns)
         errors_json = ",".join(map(_num, errors.tolist()))
         self._err.log(f'{{"rms":{_num(rms_value)},"errors":[{errors_json}]}}', log_time=ns)
         if k % self._scene_every == 0:
-            for trail, (x, y, _) in zip(self._trails, p, strict=True):
-                trail.append((x, y))
-            self._scene.log(self._scene_update(stamp, p, refs.tolist()), log_time=ns)
+            for trail, x, y in zip(self._trails, xs, ys, strict=True):
+                trail.append(fm.Point3(x=x, y=y, z=0.0))
+            self._scene.log(self._scene_update(stamp, p, refs), log_time=ns)
 
     def _scene_update(self, stamp, p, refs) -> fm.SceneUpdate:
         entities = []
@@ -176,7 +179,7 @@ class Recorder:
             color = _color(rgb)
             name = "virtual leader" if is_ref else f"robot {rid}"
             spheres = [] if is_ref else [fm.SpherePrimitive(
-                pose=_pose(refs[r][0], refs[r][1], 0.0),
+                pose=_pose(refs[r].real, refs[r].imag, 0.0),
                 size=fm.Vector3(x=0.15, y=0.15, z=0.15), color=_color(rgb, 0.5))]
             entities.append(fm.SceneEntity(
                 timestamp=stamp, spheres=spheres, frame_id="world",
@@ -188,8 +191,7 @@ class Recorder:
                                         font_size=14.0, scale_invariant=True,
                                         color=color, text=name)],
                 lines=[fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineStrip, thickness=0.03,
-                                        points=[fm.Point3(x=a, y=b, z=0.0)
-                                                for a, b in self._trails[r]],
+                                        points=list(self._trails[r]),
                                         color=_color(rgb, 0.5))],
             ))
         edge_points = []

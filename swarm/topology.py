@@ -1,55 +1,24 @@
-"""The communication graph as index arrays (pure).
+"""The communication graph (pure Python, no numpy: robot processes import this).
 
-Robots are indexed 0..n-1 in config order; the virtual reference robot of (2) has
-index n and is the only in-neighbour of the leader. An edge j -> i means robot i
-listens to robot j (j in N_i) and wants p_i = p_j + offset (objective (5)).
+An edge j -> i means robot i listens to robot j (j in N_i) and wants p_i = p_j + d_ij
+(objective (5)). The virtual reference robot of (2) is the only in-neighbour of the
+leader, written as source :data:`REFERENCE`.
 """
 
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass
+from typing import NamedTuple
 
-import numpy as np
+REFERENCE = -1  # source id of the virtual reference robot
 
 
-@dataclass(frozen=True)
-class Graph:
-    """Edges sorted by receiving robot (stable), the virtual edge included.
+class InEdge(NamedTuple):
+    """One edge robot i listens on: source robot id (or REFERENCE), a_ij, world-frame d_ij."""
 
-    src, dst: (E,) int indices (src == n for the virtual reference);
-    weight: (E,) a_ij > 0; offset: (E, 2) world-frame d_ij in m.
-    """
-
-    n: int
-    leader: int
-    src: np.ndarray
-    dst: np.ndarray
-    weight: np.ndarray
-    offset: np.ndarray
-
-    @classmethod
-    def build(cls, n: int, leader: int, edges: list[tuple[int, int, float, tuple[float, float]]]):
-        """edges: (src, dst, weight, (dx, dy)) between robot indices, virtual edge excluded."""
-        rows = [(n, leader, 1.0, (0.0, 0.0))] + list(edges)
-        order = sorted(range(len(rows)), key=lambda e: rows[e][1])
-        rows = [rows[e] for e in order]
-        return cls(
-            n=n,
-            leader=leader,
-            src=np.array([r[0] for r in rows], dtype=np.int64),
-            dst=np.array([r[1] for r in rows], dtype=np.int64),
-            weight=np.array([r[2] for r in rows], dtype=float),
-            offset=np.array([r[3] for r in rows], dtype=float).reshape(-1, 2),
-        )
-
-    def in_edges(self, i: int) -> np.ndarray:
-        """Indices (into the edge arrays) of the edges robot i listens on, in order."""
-        return np.flatnonzero(self.dst == i)
-
-    def out_neighbors(self, j: int) -> list[int]:
-        """Robots that listen to robot j."""
-        return sorted(int(i) for i in self.dst[self.src == j])
+    source: int
+    weight: float
+    offset: tuple[float, float]
 
 
 def bfs_depths(n: int, leader: int, edges: list[tuple[int, int]]) -> list[int | None]:

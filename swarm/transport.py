@@ -243,6 +243,15 @@ class Node:
                 return missing
             time.sleep(0.01)
 
+    def wait_gone(self, key_expr: str, timeout: float) -> bool:
+        """Query liveliness until no token matches ``key_expr`` (True) or ``timeout`` s pass."""
+        deadline = time.monotonic() + timeout
+        while self.alive(key_expr, timeout=0.2):
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.01)
+        return True
+
     def watch_alive(
         self, key_expr: str, on_change: Callable[[str, bool], None], *, history: bool = True
     ) -> None:

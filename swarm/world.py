@@ -18,24 +18,20 @@ from collections.abc import Callable
 
 import numpy as np
 
+from agents.controller import Output
 from swarm import messages as m
 from swarm.config import Config
 from swarm.engine import RunResult
 from swarm.errors import RunError
 from swarm.metrics import rms
-from swarm.recorder import TELEMETRY_FIELDS, Recorder
+from swarm.recorder import Recorder
 from swarm.transport import Counters, Keys, Node, decoding
 from swarm.world_model import WorldModel
 
 NAN = float("nan")
 
 
-class _Telemetry:
-    """Column view of the (n, 7) telemetry block, shaped like the controller's Output."""
-
-    def __init__(self, block: np.ndarray):
-        for k, name in enumerate(TELEMETRY_FIELDS):
-            setattr(self, name, block[:, k])
+HELD = Output(0.0, 0.0, *[NAN] * 9)  # what a held robot "reports": at rest, no telemetry
 
 
 class World:
@@ -47,11 +43,10 @@ class World:
         self.ids = config.ids
         self.n = len(self.ids)
         self.index = {rid: k for k, rid in enumerate(self.ids)}
-        g = self.model.graph
-        self._rows = [g.in_edges(i).tolist() for i in range(self.n)]
-        self._src_ids = [m.REFERENCE if s == self.n else self.ids[s] for s in g.src.tolist()]
-        self._src_index = g.src.tolist()
-        self._leader = g.leader
+        self._spans = self.model.spans
+        self._src_index = self.model.src.tolist()
+        self._src_ids = [m.REFERENCE if s == self.n else self.ids[s] for s in self._src_index]
+        self._leader = self.index[config.leader_id]
         self._sensor_pub = [node.publisher(keys.sensor(rid)) for rid in self.ids]
         self._control_pub = node.publisher(keys.control())
         self.counters = Counters()
@@ -63,9 +58,9 @@ class World:
         self._lock = threading.Lock()
         self._complete = threading.Event()
         self._tick = -1
-        self._got = np.zeros(self.n, dtype=bool)
-        self._cmd = np.zeros((self.n, 2))
-        self._tel = np.zeros((self.n, len(TELEMETRY_FIELDS)))
+        self._got = [False] * self.n
+        self._count = 0
+        self._out: list[Output] = [HELD] * self.n  # this tick's reports
         self._gone: set[int] = set()  # liveliness lost, not yet handled
         self._back: set[int] = set()  # liveliness regained while held
         node.subscribe(keys.all_reports(), decoding(
@@ -80,11 +75,11 @@ class World:
                 self.late_commands += 1
                 return
             self._got[i] = True
-            self._cmd[i] = (cmd.v, cmd.omega)
-            self._tel[i] = (cmd.rho, cmd.phi, cmd.alpha, cmd.theta_err, cmd.z, cmd.v_bar,
-                            cmd.omega_bar)
+            self._count += 1
+            self._out[i] = Output(cmd.v, cmd.omega, cmd.ref_v, cmd.ref_omega, cmd.rho, cmd.phi,
+                                  cmd.alpha, cmd.theta_err, cmd.z, cmd.v_bar, cmd.omega_bar)
             self._robot_drops[i] = cmd.dropped
-            if self._got.all():
+            if self._count == self.n:
                 self._complete.set()
 
     def _on_alive(self, key: str, alive: bool) -> None:
@@ -124,10 +119,11 @@ class World:
                 refs = model.references()
                 errors = model.formation_errors(refs)
                 rms_series[k] = rms(errors)
-                v, w = self._cmd[:, 0].copy(), self._cmd[:, 1].copy()
-                pending = (k, model.poses.copy(), refs, v, w, self._tel.copy(), errors,
-                           rms_series[k])
-                model.advance(v, w)
+                outs = list(self._out)
+                # counters as of this tick's barrier: the same in every run of a config
+                stats = self.summary_counters() if k % 100 == 0 else None
+                pending = (k, model.poses, refs, outs, errors, rms_series[k], stats)
+                model.advance([o.v for o in outs], [o.omega for o in outs])
                 if progress is not None and k % 100 == 0:
                     progress(k, ticks)
             k = ticks
@@ -170,17 +166,18 @@ class World:
                 self._event(k, "info", f"robot {self.ids[i]} is back; waiting for it again")
             self._back.clear()
             self._tick = k
-            self._got[:] = False
+            self._got = [False] * self.n
+            self._count = 0
             for i in self.held:
                 self._hold_slot(i)
             self._complete.clear()
-            if self._got.all():
+            if self._count == self.n:
                 self._complete.set()
 
     def _hold_slot(self, i: int) -> None:
         self._got[i] = True
-        self._cmd[i] = 0.0
-        self._tel[i] = NAN
+        self._count += 1
+        self._out[i] = HELD
 
     def _publish_sensors(self, k: int) -> None:
         model = self.model
@@ -189,10 +186,10 @@ class World:
         rx, ry, rh = rel.real.tolist(), rel.imag.tolist(), rel_heading.tolist()
         heading = heading.tolist()
         held = self.held
-        for i in range(self.n):
+        for i, (start, end) in enumerate(self._spans):
             readings = tuple(
                 m.Reading(self._src_ids[e], rx[e], ry[e], rh[e], self._src_index[e] in held)
-                for e in self._rows[i])
+                for e in range(start, end))
             leader = i == self._leader
             msg = m.Sensor(k, self.ids[i], heading[i], v_d if leader else NAN,
                            w_d if leader else NAN, readings)
@@ -204,7 +201,7 @@ class World:
             self._complete.wait(0.05)
             with self._lock:
                 gone, self._gone = self._gone, set()
-                done = bool(self._got.all())
+                done = self._count == self.n
                 if not done:
                     self._complete.clear()  # woken by liveliness or timed out: wait again
             if done and not gone:
@@ -222,7 +219,7 @@ class World:
                 for i in missing:
                     self._fault(k, i, f"missed the barrier for {timeout_s:g} s", policy)
             with self._lock:
-                if self._got.all():
+                if self._count == self.n:
                     return
 
     def _fault(self, k: int, i: int, reason: str, policy: str) -> None:
@@ -236,15 +233,15 @@ class World:
             self.held.add(i)
             if not self._got[i]:
                 self._hold_slot(i)
-            if self._got.all():
+            if self._count == self.n:
                 self._complete.set()
 
     def _event(self, k: int, level: str, message: str) -> None:
         if self.recorder is not None:
             self.recorder.event(k, level, message)
 
-    def _record(self, k, poses, refs, v, w, tel, errors, rms_value) -> None:
+    def _record(self, k, poses, refs, outs, errors, rms_value, stats) -> None:
         if self.recorder is not None:
-            self.recorder.tick(k, poses, refs, v, w, _Telemetry(tel), errors, rms_value)
-            if k % 100 == 0:
-                self.recorder.stats(k, self.summary_counters())
+            self.recorder.tick(k, poses, refs, outs, errors, rms_value)
+            if stats is not None:
+                self.recorder.stats(k, stats)

@@ -1,7 +1,8 @@
 """Ground truth of a run: robot poses, the virtual reference (2), sensing and integration.
 
-Shared by the in-process engine and the world process, so both compute sensor
-readings, formation errors and the next state with the same code.
+Shared by the in-process engine and the world process, so both compute sensor readings,
+formation errors and the next state with the same code. Vectorised with numpy over
+robots and edges; positions are complex numbers x + iy (a rotation is one product).
 """
 
 from __future__ import annotations
@@ -10,65 +11,84 @@ import numpy as np
 
 from swarm.config import Config
 from swarm.geometry import wrap
-from swarm.kinematics import unicycle_step
+from swarm.kinematics import integrate
+from swarm.topology import REFERENCE
 
 
 class WorldModel:
-    """Poses of n robots (config order) plus the virtual reference robot (index n)."""
+    """Poses of n robots (config order) plus the virtual reference robot (index n).
+
+    The edges are every robot's in-edges (Config.in_edges order) laid end to end:
+    robot i's readings are rows ``spans[i][0]:spans[i][1]`` of what :meth:`sense`
+    returns; ``src`` gives each row's source index (n for the virtual reference).
+    """
 
     def __init__(self, config: Config):
         self.config = config
-        self.graph = config.graph()
-        self.n = len(config.robots)
+        self.ids = config.ids
+        self.n = n = len(self.ids)
         self.dt = config.run.dt_s
         self.tick = 0
-        # row n is the virtual reference robot
-        self.poses = np.array([r.pose for r in config.robots] + [config.reference.pose], float)
-        g = self.graph
-        self._starts = np.flatnonzero(np.r_[True, np.diff(g.dst) > 0])
-        self._norm = g.weight / np.add.reduceat(g.weight, self._starts)[g.dst]
-        self._inputs = np.zeros((2, self.n + 1))  # (v, omega) of robots and the reference
+        index = {rid: k for k, rid in enumerate(self.ids)}
+        src, dst, weight, offset, self.spans = [], [], [], [], []
+        for i, rid in enumerate(self.ids):
+            edges = config.in_edges(rid)
+            self.spans.append((len(src), len(src) + len(edges)))
+            for e in edges:
+                src.append(n if e.source == REFERENCE else index[e.source])
+                dst.append(i)
+                weight.append(e.weight)
+                offset.append(complex(*e.offset))
+        self.src, self.dst = np.array(src), np.array(dst)
+        self._starts = np.array([s for s, _ in self.spans])
+        w = np.array(weight)
+        self._norm = w / np.add.reduceat(w, self._starts)[self.dst]
+        self._offset = np.array(offset)
+        poses = [r.pose for r in config.robots] + [config.reference.pose]
+        self.pos = np.array([complex(x, y) for x, y, _ in poses])  # (n+1,) world frame, m
+        self.theta = np.array([th for _, _, th in poses], dtype=float)  # (n+1,) rad
+        ref = config.reference
+        self._v_d, self._omega_d = ref.v_d, ref.omega_d
+        self._inputs = np.zeros((2, n + 1))  # (v, omega) of the robots and the reference
 
     @property
     def t(self) -> float:
         """Simulated time of the current tick, s (k * dt, no accumulated sum)."""
         return self.tick * self.dt
 
+    @property
+    def poses(self) -> np.ndarray:
+        """(n+1, 3) world-frame x, y, theta of the robots, then the virtual reference."""
+        return np.column_stack((self.pos.real, self.pos.imag, self.theta))
+
     def reference_velocity(self) -> tuple[float, float]:
         """(v_d, omega_d) at the current tick."""
-        ref = self.config.reference
-        return ref.v_d(self.t), ref.omega_d(self.t)
+        t = self.t
+        return self._v_d(t), self._omega_d(t)
 
     def sense(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Every robot's readings at the current tick, edges in graph order.
+        """Every robot's readings at the current tick, edges laid end to end.
 
         Returns heading (n,) rad; rel_pos (E,) complex x + iy: the in-neighbour's
         position in the receiving robot's BODY frame, m; rel_heading (E,)
         wrap(theta_j - theta_i), rad.
         """
-        g, p = self.graph, self.poses
-        xy = p[:, 0] + 1j * p[:, 1]
-        theta = p[:, 2]
-        own = theta[g.dst]
-        rel = (xy[g.src] - xy[g.dst]) * np.exp(-1j * own)
-        return theta[: self.n].copy(), rel, wrap(theta[g.src] - own)
+        own = self.theta[self.dst]
+        rel = (self.pos[self.src] - self.pos[self.dst]) * np.exp(-1j * own)
+        return self.theta[: self.n], rel, wrap(self.theta[self.src] - own)
 
     def references(self) -> np.ndarray:
-        """(n, 2) reference positions pbar_i of (6), world frame, from ground truth."""
-        g = self.graph
-        cols = (self.poses[g.src, :2] + g.offset) * self._norm[:, None]
-        return np.add.reduceat(cols, self._starts, axis=0)
+        """(n,) complex reference positions pbar_i of (6), world frame, from ground truth."""
+        return np.add.reduceat((self.pos[self.src] + self._offset) * self._norm, self._starts)
 
     def formation_errors(self, refs: np.ndarray | None = None) -> np.ndarray:
         """(n,) |p_i - pbar_i|: each robot's position error to its reference, m."""
-        d = self.poses[: self.n, :2] - (self.references() if refs is None else refs)
-        return np.hypot(d[:, 0], d[:, 1])
+        return np.abs(self.pos[: self.n] - (self.references() if refs is None else refs))
 
-    def advance(self, v: np.ndarray, omega: np.ndarray) -> None:
-        """Integrate every robot and the reference over [t_k, t_k+1) and move to k+1."""
-        v_d, w_d = self.reference_velocity()
+    def advance(self, v, omega) -> None:
+        """Integrate every robot (v, omega: n values) and the reference over [t_k, t_k+1)."""
         u = self._inputs
         u[0, : self.n], u[1, : self.n] = v, omega
-        u[0, self.n], u[1, self.n] = v_d, w_d
-        self.poses = unicycle_step(self.poses, u[0], u[1], self.dt)
+        u[:, self.n] = self.reference_velocity()
+        self.pos, self.theta = integrate(self.pos, self.theta, u[0], u[1], self.dt)
         self.tick += 1

@@ -174,7 +174,8 @@ def test_two_runs_with_the_same_seed_give_identical_messages(tmp_path: Path) -> 
     for name in ("a.mcap", "b.mcap"):
         assert serve(cfg, tmp_path / name, spawn=True).exit_code == 0
     a, b = _messages(tmp_path / "a.mcap"), _messages(tmp_path / "b.mcap")
-    assert len(a) > 200 * 20 and a == b
+    assert len(a) > 200 * 15
+    assert [x for x, y in zip(a, b, strict=True) if x != y] == []
 
 
 def test_two_swarms_at_once_do_not_see_each_other(tmp_path: Path) -> None:

@@ -171,7 +171,7 @@ def test_inspect_text(run_log: Path) -> None:
     assert f"{N} robots, engine inprocess, seed 0" in out
     assert "INCOMPLETE" not in out
     assert "final RMS " in out and "peak RMS " in out
-    for topic in ("/formation/error", "/robots/0/pose", "/robots/5/command"):
+    for topic in ("/formation/error", "/robots/poses", "/robots/5/command"):
         assert f"  {topic} " in out
 
 
@@ -193,14 +193,15 @@ def test_inspect_json(run_log: Path) -> None:
     # one message per tick on every per-tick topic; counts add up
     topics = report["topics"]
     assert topics["/formation/error"] == TICKS
+    assert topics["/robots/poses"] == TICKS
     for rid in range(N):
-        for kind in ("pose", "command"):
+        for kind in ("command", "telemetry"):
             assert topics[f"/robots/{rid}/{kind}"] == TICKS
     per_tick = {t: n for t, n in topics.items() if t not in ("/log", "/scene")}
     assert set(per_tick.values()) == {TICKS}, topics
     assert abs(topics["/scene"] - 2 * 10) <= 1  # record.scene_rate_hz = 10 over 2 s
     assert report["messages"] == sum(topics.values())
-    assert report["messages"] >= TICKS * (1 + 2 * N)
+    assert report["messages"] >= TICKS * (2 + 2 * N)
     # the first message is at t = 0, the last at the last tick
     assert report["duration_s"] == pytest.approx((TICKS - 1) * DT)
 
