@@ -17,7 +17,7 @@ setup: $(BIN)/swarm
 
 run: setup
 	mkdir -p $(OUT)
-	$(BIN)/swarm simulate $(CONFIG) --out $(OUT)/run.mcap
+	$(BIN)/swarm run $(CONFIG) --out $(OUT)/run.mcap
 	$(BIN)/swarm plot $(OUT)/run.mcap --out $(OUT)/run.png
 
 test: setup

@@ -1,0 +1,183 @@
+"""swarm.engine.simulate: lockstep semantics, relative-only sensing, result shapes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import swarm.engine as engine
+from agents.controller import Output
+from swarm.config import config_from_dict
+from swarm.geometry import wrap
+from swarm.kinematics import unicycle_step
+
+D10 = (-1.0, -0.5)
+REAL_CONTROLLER_FOR = engine.controller_for
+
+
+def chain(duration=0.05, poses=((0.5, 0.2, 0.3), (-2.0, -1.0, 1.0)), ref=(0.0, 0.0, 0.1),
+          d=D10, **controller):
+    """Robots 0 <- 1 (robot 1 listens to 0), a time-varying reference for the leader."""
+    return config_from_dict({
+        "run": {"dt_s": 0.01, "duration_s": duration, "leader": 0},
+        "robots": [{"id": i, "pose": list(p)} for i, p in enumerate(poses)],
+        "edges": [{"from": 0, "to": 1, "offset": list(d)}],
+        "reference": {"pose": list(ref),
+                      "v_d": {"kind": "harmonic", "a": 1.0, "b": 0.5, "c": 2.0},
+                      "omega_d": {"kind": "harmonic", "a": 0.3, "b": 1.0, "c": 1.0}},
+        "controller": controller,
+    })
+
+
+class Tape:
+    """A stand-in for swarm.recorder.Recorder: keeps copies of what each tick hands it."""
+
+    def __init__(self):
+        self.rows = []
+
+    def tick(self, k, poses, refs, outputs, errors, rms_value):
+        assert all(isinstance(o, Output) for o in outputs)
+        self.rows.append({
+            "k": k, "poses": np.array(poses), "refs": np.array(refs),
+            "errors": np.array(errors), "rms": rms_value,
+            **{f: np.array([getattr(o, f) for o in outputs]) for f in Output._fields},
+        })
+
+    def col(self, name):
+        return np.array([r[name] for r in self.rows])
+
+
+def test_follower_uses_the_previous_tick_broadcast():
+    cfg = chain()
+    tape = Tape()
+    engine.simulate(cfg, tape)
+    assert [r["k"] for r in tape.rows] == list(range(5))
+    v, w = tape.col("v"), tape.col("omega")
+    v_bar, w_bar = tape.col("v_bar"), tape.col("omega_bar")
+    ref_v, ref_w = tape.col("ref_v"), tape.col("ref_omega")
+    # tick 0: the leader has broadcast nothing yet (robots start at rest)
+    assert v_bar[0, 1] == 0.0 and w_bar[0, 1] == 0.0 and ref_v[0, 1] == 0.0
+    # tick k: robot 1 averages what robot 0 applied at tick k-1 (7)
+    np.testing.assert_array_equal(v_bar[1:, 1], v[:-1, 0])
+    np.testing.assert_array_equal(w_bar[1:, 1], w[:-1, 0])
+    np.testing.assert_array_equal(ref_v[1:, 1], ref_v[:-1, 0])
+    np.testing.assert_array_equal(ref_w[1:, 1], ref_w[:-1, 0])
+    assert not np.array_equal(v[1:, 0], v[:-1, 0])  # the leader's command does change
+    # the leader's neighbour is the virtual reference, read at the current tick
+    t = np.arange(5) * cfg.run.dt_s
+    vd = np.array([cfg.reference.v_d(x) for x in t])
+    wd = np.array([cfg.reference.omega_d(x) for x in t])
+    np.testing.assert_array_equal(v_bar[:, 0], vd)
+    np.testing.assert_array_equal(w_bar[:, 0], wd)
+    np.testing.assert_array_equal(ref_v[:, 0], vd)
+    np.testing.assert_array_equal(ref_w[:, 0], wd)
+
+
+def test_world_advances_by_the_tick_k_command():
+    cfg = chain()
+    tape = Tape()
+    result = engine.simulate(cfg, tape)
+    poses, v, w = tape.col("poses"), tape.col("v"), tape.col("omega")
+    np.testing.assert_array_equal(poses[0, :2], [r.pose for r in cfg.robots])
+    np.testing.assert_array_equal(poses[0, 2], cfg.reference.pose)
+    dt = cfg.run.dt_s
+    for k in range(4):
+        t = k * dt
+        vs = np.r_[v[k], cfg.reference.v_d(t)]
+        ws = np.r_[w[k], cfg.reference.omega_d(t)]
+        np.testing.assert_array_equal(poses[k + 1], unicycle_step(poses[k], vs, ws, dt))
+    np.testing.assert_array_equal(result.final_poses, unicycle_step(poses[4, :2], v[4], w[4], dt))
+
+
+def test_sensing_and_errors_use_the_current_poses():
+    tape = Tape()
+    engine.simulate(chain(), tape)
+    for row in tape.rows:
+        p = row["poses"]
+        xy = p[:, 0] + 1j * p[:, 1]
+        refs = np.array([xy[2], xy[0] + complex(*D10)])  # (6): leader -> reference, 1 -> 0 + d10
+        np.testing.assert_allclose(row["refs"], refs, rtol=0, atol=1e-14)
+        err = np.abs(xy[:2] - refs)
+        np.testing.assert_allclose(row["errors"], err, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(row["rho"], err, rtol=0, atol=1e-12)  # controller agrees
+        assert row["rms"] == pytest.approx(np.sqrt(np.mean(err**2)))
+
+
+def _spy_run(monkeypatch, cfg):
+    """Run the engine, recording every robot controller's step arguments, per robot id."""
+    calls: dict[int, list] = {}
+    real = REAL_CONTROLLER_FOR
+
+    def spying(config, rid):
+        ctl = real(config, rid)
+        inner = ctl.step
+
+        def step(heading, readings, reports):
+            calls.setdefault(rid, []).append(
+                (heading, [tuple(r) for r in readings], [tuple(r) for r in reports]))
+            return inner(heading, readings, reports)
+
+        ctl.step = step
+        return ctl
+
+    monkeypatch.setattr(engine, "controller_for", spying)
+    engine.simulate(cfg)
+    return calls
+
+
+def _moved(beta, shift):
+    c, s = np.cos(beta), np.sin(beta)
+
+    def pose(p):
+        return (c * p[0] - s * p[1] + shift[0], s * p[0] + c * p[1] + shift[1], p[2] + beta)
+
+    base = ((0.5, 0.2, 0.3), (-2.0, -1.0, 1.0))
+    return chain(0.5, tuple(pose(p) for p in base), pose((0.0, 0.0, 0.1)),
+                 (c * D10[0] - s * D10[1], s * D10[0] + c * D10[1]))
+
+
+def test_controller_gets_no_global_position(monkeypatch):
+    base = _spy_run(monkeypatch, chain(0.5))
+    assert sorted(base) == [0, 1] and len(base[0]) == len(base[1]) == 50
+    # plain floats, one reading and one report per in-edge, the body frame at tick 0
+    heading, readings, reports = base[1][0]
+    assert type(heading) is float and heading == 1.0
+    assert len(readings) == len(reports) == 1 and len(readings[0]) == 3
+    assert all(type(x) is float for x in readings[0] + reports[0])
+    rel = (complex(0.5, 0.2) - complex(-2.0, -1.0)) * np.exp(-1j * 1.0)  # 0 seen by 1
+    assert readings[0][:2] == pytest.approx((rel.real, rel.imag))
+    assert readings[0][2] == pytest.approx(0.3 - 1.0)
+    for beta, shift in ((0.0, (1234.5, -678.9)), (0.9, (-40.0, 25.0))):
+        moved = _spy_run(monkeypatch, _moved(beta, shift))
+        for rid in (0, 1):
+            assert len(moved[rid]) == len(base[rid])
+            for (h0, r0, b0), (h1, r1, b1) in zip(base[rid], moved[rid], strict=True):
+                assert abs(wrap(h1 - h0 - beta)) < 1e-9  # the compass turns with the world
+                np.testing.assert_allclose(r1, r0, rtol=0, atol=1e-9)  # body frame: invariant
+                np.testing.assert_allclose(b1, b0, rtol=0, atol=1e-9)
+
+
+def test_result_shapes_and_keep_poses():
+    cfg = chain(duration=0.3)
+    kept = engine.simulate(cfg, keep_poses=True)
+    assert kept.poses.shape == (30, 2, 3)
+    assert kept.t.shape == kept.rms.shape == (30,)
+    np.testing.assert_array_equal(kept.t, np.arange(30) * 0.01)
+    np.testing.assert_array_equal(kept.poses[0], [r.pose for r in cfg.robots])
+    assert kept.final_poses.shape == (2, 3)
+    assert not np.array_equal(kept.final_poses, kept.poses[-1])  # one step further
+    assert not kept.interrupted
+    plain = engine.simulate(cfg)
+    assert plain.poses is None
+    np.testing.assert_array_equal(plain.rms, kept.rms)  # deterministic, keep_poses is passive
+    np.testing.assert_array_equal(plain.final_poses, kept.final_poses)
+    s = kept.summary()
+    assert s["ticks"] == 30 and s["simulated_s"] == pytest.approx(0.3)
+    assert s["final_rms"] == kept.rms[-1] and s["peak_rms"] == kept.rms.max()
+    assert s["interrupted"] is False
+
+
+def test_progress_every_100_ticks():
+    calls = []
+    engine.simulate(chain(duration=2.5), progress=lambda k, total: calls.append((k, total)))
+    assert calls == [(0, 250), (100, 250), (200, 250)]
