@@ -52,6 +52,7 @@ class Gains:
     z_source: str = "neighbors"  # neighbors: (24) with (7); reference: leader's, propagated
     z_gain: float = 1.0  # gamma in dz/dt = -gamma (|.| + |.|) z; 1 is the paper
     rho_eps: float = 1e-6  # rho below this counts as rho = 0
+    heading_error: str = "wrapped"  # wrapped: theta~ in (-pi, pi] (CONTROL.md); continuous
     dt_s: float = 0.01  # zero-order-hold step, for integrating z exactly
 
 
@@ -111,6 +112,7 @@ class RobotController:
         self.phi = 0.0
         self.phi_valid = False  # phi is re-initialised when rho leaves 0
         self.z = 1.0
+        self.theta_err: float | None = None  # last theta~, for heading_error = continuous
 
     def step(self, heading: float, readings, reports) -> Output:
         """One tick; advances phi and z.
@@ -131,6 +133,9 @@ class RobotController:
             ref += w * complex(rv, rom)
         rho = abs(pos)  # |p_i - pbar_i|
         theta_err = wrap(-math.atan2(head.imag, head.real))  # theta_i - thetabar_i
+        if g.heading_error == "continuous" and self.theta_err is not None:
+            theta_err = self.theta_err + wrap(theta_err - self.theta_err)  # in R, as the paper
+        self.theta_err = theta_err
         v_bar, w_bar = vel.real, vel.imag
         at_zero = rho < g.rho_eps
         if at_zero:
@@ -163,7 +168,7 @@ def gains_for(config, robot_id: int) -> Gains:
         else getattr(ctl, name)  # noqa: E731
     return Gains(k1=pick("k1"), k2=pick("k2"), lambda2=pick("lambda2"), law=ctl.law,
                  z_source=ctl.z_source, z_gain=ctl.z_gain, rho_eps=ctl.rho_eps,
-                 dt_s=config.run.dt_s)
+                 heading_error=ctl.heading_error, dt_s=config.run.dt_s)
 
 
 def controller_for(config, robot_id: int) -> RobotController:

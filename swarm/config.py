@@ -23,6 +23,7 @@ from swarm.topology import REFERENCE, InEdge, bfs_depths
 
 LAWS = ("unified", "regulation", "tracking")
 Z_SOURCES = ("neighbors", "reference")
+HEADING_ERRORS = ("wrapped", "continuous")
 TIMEOUT_POLICIES = ("abort", "hold")
 REQUIRED = object()
 
@@ -74,6 +75,7 @@ class ControllerSpec:
     z_source: str = "neighbors"
     z_gain: float = 1.0
     rho_eps: float = 1e-6
+    heading_error: str = "wrapped"  # wrapped (CONTROL.md) | continuous (theta~ in R)
 
 
 @dataclass(frozen=True)
@@ -336,7 +338,7 @@ def _build(data: dict[str, Any], name: str) -> Config:
     # [controller] (before robots: per-robot gains share its checks)
     ctl_t = c.table(top.get("controller", {}), "controller", {
         "law": "unified", "k1": 1.0, "k2": 1.0, "lambda2": 1.0,
-        "z_source": "neighbors", "z_gain": 1.0, "rho_eps": 1e-6,
+        "z_source": "neighbors", "z_gain": 1.0, "rho_eps": 1e-6, "heading_error": "wrapped",
     }) or {}
     controller = ControllerSpec(
         law=c.choice(ctl_t.get("law", "unified"), "controller.law", LAWS),
@@ -346,6 +348,8 @@ def _build(data: dict[str, Any], name: str) -> Config:
         z_source=c.choice(ctl_t.get("z_source", "neighbors"), "controller.z_source", Z_SOURCES),
         z_gain=c.positive(ctl_t.get("z_gain", 1.0), "controller.z_gain"),
         rho_eps=c.positive(ctl_t.get("rho_eps", 1e-6), "controller.rho_eps"),
+        heading_error=c.choice(ctl_t.get("heading_error", "wrapped"),
+                               "controller.heading_error", HEADING_ERRORS),
     )
 
     # [[robots]]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import struct
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -10,18 +11,15 @@ from typing import Any
 import numpy as np
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
+from mcap.records import Channel, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
 from mcap_protobuf.decoder import DecoderFactory
 
 from swarm.errors import LogError
 from swarm.geometry import wrap
 from swarm.metrics import settling_time
 
-
-def _reader(f):
-    try:
-        return make_reader(f, decoder_factories=[DecoderFactory()])
-    except (McapError, ValueError) as exc:
-        raise LogError(f"{f.name}: not a readable MCAP file: {exc}") from None
+_DAMAGE = (McapError, ValueError, EOFError, struct.error)
 
 
 def _open(path: str | Path):
@@ -30,6 +28,68 @@ def _open(path: str | Path):
         return path.open("rb")
     except OSError as exc:
         raise LogError(f"{path}: cannot open: {exc.strerror or exc}") from None
+
+
+def _summary(f):
+    """The file's summary, or None for a file whose writer never finished (or not MCAP)."""
+    try:
+        return make_reader(f).get_summary()
+    except _DAMAGE:
+        return None
+    finally:
+        f.seek(0)
+
+
+def _stream(f, path):
+    """Every record of a file read front to back; stops quietly at an unfinished tail
+    (a writer killed mid-chunk), raises LogError if not even the header is readable."""
+    records = StreamReader(f).records
+    try:
+        first = next(records)
+    except _DAMAGE as exc:
+        raise LogError(f"{path}: not a readable MCAP file: {exc}") from None
+    except StopIteration:
+        raise LogError(f"{path}: not a readable MCAP file: empty") from None
+    yield first
+    try:
+        yield from records
+    except _DAMAGE:
+        return  # everything before the damage has been yielded
+
+
+def _messages(path, topics):
+    """(schema, channel, message) in file order: indexed when the file is complete,
+    streamed up to the damage when its writer was interrupted."""
+    with _open(path) as f:
+        summary = _summary(f)
+        if summary is not None:
+            try:
+                yield from make_reader(f).iter_messages(topics=topics, log_time_order=False)
+            except _DAMAGE as exc:
+                raise LogError(f"{path}: damaged MCAP file: {exc}") from None
+            return
+        schemas, channels = {}, {}
+        for r in _stream(f, path):
+            if isinstance(r, Schema):
+                schemas[r.id] = r
+            elif isinstance(r, Channel):
+                channels[r.id] = r
+            elif isinstance(r, Message) and r.channel_id in channels:
+                channel = channels[r.channel_id]
+                if topics is None or channel.topic in topics:
+                    yield schemas.get(channel.schema_id), channel, r
+
+
+def _metadata(path) -> dict[str, dict[str, str]]:
+    with _open(path) as f:
+        summary = _summary(f)
+        try:
+            if summary is not None:
+                return {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
+        except _DAMAGE:
+            pass
+        f.seek(0)
+        return {r.name: dict(r.metadata) for r in _stream(f, path) if isinstance(r, Metadata)}
 
 
 @dataclass
@@ -50,30 +110,20 @@ class LogInfo:
 
 def read_info(path: str | Path) -> LogInfo:
     """Topics, counts, time span and metadata of a log (from its summary, or by a scan)."""
+    metadata = _metadata(path)
     with _open(path) as f:
-        reader = _reader(f)
-        try:
-            summary = reader.get_summary()
-        except (McapError, ValueError, EOFError):
-            summary = None
-        metadata = {}
-        try:
-            for m in reader.iter_metadata():
-                metadata[m.name] = dict(m.metadata)
-        except (McapError, ValueError, EOFError):
-            pass
-        if summary is not None and summary.statistics is not None:
-            st = summary.statistics
-            counts = {summary.channels[c].topic: n for c, n in st.channel_message_counts.items()}
-            schemas = {ch.topic: summary.schemas[ch.schema_id].name
-                       for ch in summary.channels.values() if ch.schema_id in summary.schemas}
-            return LogInfo(str(path), dict(sorted(counts.items())), schemas,
-                           st.message_start_time / 1e9, st.message_end_time / 1e9, metadata)
-    # no summary (an interrupted writer): count by scanning
+        summary = _summary(f)
+    if summary is not None and summary.statistics is not None:
+        st = summary.statistics
+        counts = {summary.channels[c].topic: n for c, n in st.channel_message_counts.items()}
+        schemas = {ch.topic: summary.schemas[ch.schema_id].name
+                   for ch in summary.channels.values() if ch.schema_id in summary.schemas}
+        return LogInfo(str(path), dict(sorted(counts.items())), schemas,
+                       st.message_start_time / 1e9, st.message_end_time / 1e9, metadata)
     counts: dict[str, int] = {}
     schemas: dict[str, str] = {}
     t0, t1 = None, 0
-    for schema, channel, message in _iter(path, None):
+    for schema, channel, message in _messages(path, None):
         counts[channel.topic] = counts.get(channel.topic, 0) + 1
         schemas[channel.topic] = schema.name if schema else ""
         t0 = message.log_time if t0 is None else min(t0, message.log_time)
@@ -82,38 +132,26 @@ def read_info(path: str | Path) -> LogInfo:
                    metadata)
 
 
-def _iter(path, topics):
-    with _open(path) as f:
-        reader = _reader(f)
-        try:
-            yield from reader.iter_messages(topics=topics, log_time_order=False)
-        except (McapError, ValueError, EOFError) as exc:
-            raise LogError(f"{path}: damaged MCAP file: {exc}") from None
-
-
 def iter_json(path: str | Path, topics: list[str]):
     """Yield (topic, log_time_s, dict) for JSON topics, in file order."""
-    for _, channel, message in _iter(path, topics):
+    for _, channel, message in _messages(path, topics):
         yield channel.topic, message.log_time / 1e9, json.loads(message.data)
 
 
 def iter_protobuf(path: str | Path, topics: list[str]):
     """Yield (topic, log_time_s, decoded protobuf message) for Foxglove-schema topics."""
-    with _open(path) as f:
-        reader = _reader(f)
-        try:
-            for _, channel, message, decoded in reader.iter_decoded_messages(
-                    topics=topics, log_time_order=False):
-                yield channel.topic, message.log_time / 1e9, decoded
-        except (McapError, ValueError, EOFError) as exc:
-            raise LogError(f"{path}: damaged MCAP file: {exc}") from None
+    factory, decoders = DecoderFactory(), {}
+    for schema, channel, message in _messages(path, topics):
+        if schema.id not in decoders:
+            decoders[schema.id] = factory.decoder_for(channel.message_encoding, schema)
+        yield channel.topic, message.log_time / 1e9, decoders[schema.id](message.data)
 
 
 def robot_ids(info: LogInfo) -> list[int]:
     if "run" in info.metadata and "robots" in info.metadata["run"]:
         return json.loads(info.metadata["run"]["robots"])
-    ids = {int(t.split("/")[2]) for t in info.topics if t.startswith("/robots/")}
-    return sorted(ids)
+    parts = (t.split("/") for t in info.topics if t.startswith("/robots/"))
+    return sorted({int(p[2]) for p in parts if p[2].isdigit()})
 
 
 def read_formation(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -119,6 +119,8 @@ class Recorder:
             "swarm.FormationError"), message_encoding="json", context=ctx)
         self._stats = foxglove.Channel("/stats", schema=_json_schema("swarm.Stats"),
                                        message_encoding="json", context=ctx)
+        # finish a chunk once per simulated second: a killed writer loses at most that
+        self._flush_every = max(1, int(round(1.0 / config.run.dt_s)))
         rate = config.record.scene_rate_hz
         self._scene_every = max(1, int(round(1.0 / (rate * config.run.dt_s))))
         keep = max(2, int(round(config.record.trail_s * rate)) + 1)
@@ -165,6 +167,8 @@ class Recorder:
             self._tel[r].log(_TELEMETRY_JSON % tuple(map(_num, out[4:11])), log_time=ns)
         errors_json = ",".join(map(_num, errors.tolist()))
         self._err.log(f'{{"rms":{_num(rms_value)},"errors":[{errors_json}]}}', log_time=ns)
+        if k % self._flush_every == self._flush_every - 1:
+            self._writer.flush()
         if k % self._scene_every == 0:
             for trail, x, y in zip(self._trails, xs, ys, strict=True):
                 trail.append(fm.Point3(x=x, y=y, z=0.0))

@@ -282,8 +282,9 @@ def test_hold_policy_keeps_a_dead_robot_at_rest(tmp_path: Path) -> None:
 
 
 def test_robots_leave_by_themselves_when_the_world_dies(tmp_path: Path) -> None:
-    proc, robots, _ = start_running(tmp_path)
+    proc, robots, log = start_running(tmp_path)
     try:
+        time.sleep(0.5)  # some simulated seconds, i.e. some finished chunks, in the log
         os.kill(proc.pid, signal.SIGKILL)
         killed = time.monotonic()
         while [pid for pid in robots if alive(pid)] and time.monotonic() - killed < 5.0:
@@ -294,6 +295,28 @@ def test_robots_leave_by_themselves_when_the_world_dies(tmp_path: Path) -> None:
     finally:
         finish(proc, timeout=5)
         kill_all(robots)
+    # a killed writer still leaves what it finished: one chunk per simulated second
+    report = formation_report(log)
+    assert not report["complete"] and report["topics"]["/formation/error"] >= 100
+
+
+def test_killed_simulate_leaves_a_readable_log(tmp_path: Path) -> None:
+    log = tmp_path / "sim.mcap"
+    cli = swarm_cli("simulate", str(TRACKING), "--out", str(log), "--no-progress",
+                    "--set", "run.duration_s=600")
+    try:
+        deadline = time.monotonic() + 30
+        while (not log.exists() or log.stat().st_size < 2_000_000) and \
+                time.monotonic() < deadline:
+            time.sleep(0.05)
+        os.kill(cli.pid, signal.SIGKILL)
+    finally:
+        finish(cli, timeout=5)
+    report = formation_report(log)
+    assert not report["complete"]
+    ticks = report["topics"]["/formation/error"]
+    assert ticks >= 100 and report["topics"]["/robots/poses"] == ticks
+    assert report["duration_s"] == pytest.approx((ticks - 1) * 0.01)
 
 
 # ----------------------------------------------------------------------------- helpers 2

@@ -37,10 +37,10 @@ gain = st.floats(0.2, 3.0)
 
 # ----------------------------------------------------------------------------- helpers
 def single(law="regulation", k1=1.0, k2=1.0, lam2=1.0, *, dt=0.01, rho_eps=1e-6,
-           z_source="neighbors", z_gain=1.0) -> RobotController:
+           z_source="neighbors", z_gain=1.0, heading_error="wrapped") -> RobotController:
     """Controller of one robot listening to one virtual neighbour, zero offset."""
     g = Gains(k1=k1, k2=k2, lambda2=lam2, law=law, z_source=z_source, z_gain=z_gain,
-              rho_eps=rho_eps, dt_s=dt)
+              rho_eps=rho_eps, heading_error=heading_error, dt_s=dt)
     return RobotController([1.0], [(0.0, 0.0)], g)
 
 
@@ -252,22 +252,49 @@ def test_alpha_is_theta_err_minus_continuous_phi():
     assert np.hypot(pose[0], pose[1]) < 1e-2
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "theta~ is wrapped into (-pi, pi] (CONTROL.md) while phi is continuous, so alpha = "
-    "theta~ - phi jumps by 2 pi whenever theta~ crosses +-pi and V of (11) jumps up; in the "
-    "paper theta~ is in R and alpha is continuous. Remove this marker if theta~ is made "
-    "continuous along the trajectory."))
-def test_lyapunov_function_across_heading_wraps():
+@pytest.mark.parametrize("heading_error", ["wrapped", "continuous"])
+def test_lyapunov_function_across_heading_wraps(heading_error):
     """From (-3, 1, 3) theta~ crosses the cut four times during the transient.
 
-    Measured with theta~ made continuous instead (alpha then continuous): this passes,
-    single-robot (12)-(13) needs <= 0.5 turn instead of up to 6, (25)-(28) with z = 1
-    converges from 60/60 random starts instead of 52/60.
+    With theta~ wrapped into (-pi, pi] (CONTROL.md) while phi is continuous, alpha =
+    theta~ - phi jumps by 2 pi at each crossing and V of (11) jumps up: the property
+    of (15) holds only between jumps. With theta~ kept continuous (the paper's theta~
+    in R, controller.heading_error = "continuous") alpha is continuous and V never
+    increases. Both facts are asserted, so a change to either shows here.
     """
-    (rho, phi, alpha, _), _ = _regulate((-3.0, 1.0, 3.0), 1500)
+    ctl = single("regulation", heading_error=heading_error)
+    pose, ref, rows = np.array([-3.0, 1.0, 3.0]), np.zeros(3), []
+    for _ in range(1500):
+        out = ctl.step(*readings(pose, ref), nb())
+        rows.append((out.rho, out.phi, out.alpha))
+        pose = unicycle_step(pose, out.v, out.omega, 0.01)
+    rho, phi, alpha = np.array(rows).T
     V = 0.5 * (rho**2 + phi**2 + alpha**2)
-    # the jumps are O(1); 1e-4 V leaves room for the O(dt^3) zero-order-hold defect
-    assert np.all(np.diff(V) <= 1e-4 * V[:-1])
+    jumps = np.diff(V) > 1e-4 * V[:-1]  # 1e-4 V: room for the O(dt^3) ZOH defect
+    if heading_error == "continuous":
+        assert not jumps.any(), np.diff(V).max()
+        assert np.abs(np.diff(alpha)).max() < 0.5
+        assert V[-1] < 1e-3 * V[0]  # converged in 15 s
+    else:
+        assert jumps.sum() >= 1 and np.abs(np.diff(alpha)).max() > 6.0
+        assert V[-1] < V[0]
+
+
+def test_continuous_heading_error_turns_less():
+    """Measured by the team: with theta~ continuous a single robot regulated from a
+    start that makes theta~ cross the cut unwinds less than with theta~ wrapped."""
+    turns = {}
+    for mode in ("wrapped", "continuous"):
+        ctl = single("regulation", heading_error=mode)
+        pose, ref, spin = np.array([-3.0, 1.0, 3.0]), np.zeros(3), 0.0
+        for _ in range(3000):
+            out = ctl.step(*readings(pose, ref), nb())
+            new = unicycle_step(pose, out.v, out.omega, 0.01)
+            spin += abs(new[2] - pose[2])
+            pose = new
+        assert np.hypot(pose[0], pose[1]) < 1e-2
+        turns[mode] = spin / (2 * np.pi)
+    assert turns["continuous"] < turns["wrapped"]
 
 
 # ----------------------------------------------------------------------------- phi across +-pi
