@@ -6,7 +6,8 @@ docs/REPRODUCTION.md and write its figures.
 For each shipped hexagon case and each z_source it runs the in-process engine, logs to
 MCAP (kept in a temporary folder), draws the figure with the same code as `swarm plot`,
 and prints the RMS at 10, 20, 40, 60 s and the settling time (RMS < 0.05 m for good).
-`--z-gains` adds rows for the vanishing case with other z_gain values.
+Extra rows: regulation with heading_error = continuous, the vanishing case with other
+z_gain values and with the regulation law.
 """
 
 from __future__ import annotations
@@ -44,23 +45,24 @@ def row(case: str, sets: list[str], figures: Path | None, tmp: Path, label: str)
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--figures", type=Path, default=None, help="folder for PNG figures")
-    parser.add_argument("--z-gains", type=float, nargs="*", default=[0.1, 0.02],
-                        help="extra z_gain values for the vanishing case")
     args = parser.parse_args()
     if args.figures:
         args.figures.mkdir(parents=True, exist_ok=True)
+    rows = [(case, f"z_source={z}", [f"controller.z_source={z}"])
+            for case in CASES for z in ("neighbors", "reference")]
+    rows += [(case, f"z_source={z}, heading_error=continuous",
+              [f"controller.z_source={z}", "controller.heading_error=continuous"])
+             for case in ("hexagon_regulation",) for z in ("neighbors", "reference")]
+    rows += [("hexagon_vanishing", f"z_source={z}, z_gain={g:g}",
+              [f"controller.z_source={z}", f"controller.z_gain={g}"])
+             for g in (0.1, 0.02) for z in ("neighbors", "reference")]
+    rows += [("hexagon_vanishing", "law=regulation", ["controller.law=regulation"])]
     print("| case | variant | RMS 10 s | RMS 20 s | RMS 40 s | RMS 60 s | settling (< 0.05 m) s |")
     print("|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
-        for case in CASES:
-            for z in ("neighbors", "reference"):
-                print(row(case, [f"controller.z_source={z}"], args.figures, Path(tmp),
-                          f"z_source={z}"), flush=True)
-        for gain in args.z_gains:
-            for z in ("neighbors", "reference"):
-                print(row("hexagon_vanishing", [f"controller.z_source={z}",
-                                                f"controller.z_gain={gain}"],
-                          args.figures, Path(tmp), f"z_source={z}, z_gain={gain:g}"), flush=True)
+        for case, label, sets in rows:
+            figures = args.figures if "," not in label and "law" not in label else None
+            print(row(case, sets, figures, Path(tmp), label), flush=True)
 
 
 if __name__ == "__main__":
