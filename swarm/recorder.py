@@ -56,6 +56,14 @@ def _num(x: float) -> str:
     return repr(x) if math.isfinite(x) else "null"
 
 
+def _nums(values) -> tuple[str, ...]:
+    """_num of each Python float; one sum tells whether all are finite (the usual case)."""
+    total = sum(values)
+    if total - total == 0.0:
+        return tuple(map(repr, values))
+    return tuple(map(_num, values))
+
+
 def _json_object(keys: tuple[str, ...]) -> str:
     """A %-template for a flat JSON object of numbers with these keys."""
     return "{" + ",".join(f'"{k}":%s' for k in keys) + "}"
@@ -163,9 +171,9 @@ class Recorder:
                                           pose=robot_poses[self.n]), log_time=ns)
         # JSON text built directly: 3x cheaper than dicts through json.dumps
         for r, out in enumerate(outputs):
-            self._cmd[r].log(_COMMAND_JSON % (_num(out[0]), _num(out[1])), log_time=ns)
-            self._tel[r].log(_TELEMETRY_JSON % tuple(map(_num, out[4:11])), log_time=ns)
-        errors_json = ",".join(map(_num, errors.tolist()))
+            self._cmd[r].log(_COMMAND_JSON % _nums(out[0:2]), log_time=ns)
+            self._tel[r].log(_TELEMETRY_JSON % _nums(out[4:11]), log_time=ns)
+        errors_json = ",".join(_nums(errors.tolist()))
         self._err.log(f'{{"rms":{_num(rms_value)},"errors":[{errors_json}]}}', log_time=ns)
         if k % self._flush_every == self._flush_every - 1:
             self._writer.flush()
