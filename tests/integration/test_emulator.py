@@ -262,6 +262,25 @@ def test_crashed_robot_is_named_and_ends_the_run(tmp_path: Path) -> None:
     assert formation_report(log)["summary"]["error"]
 
 
+def test_silent_robot_misses_the_barrier(tmp_path: Path) -> None:
+    """A robot that is alive (token up) but answers nothing: the barrier timeout names it."""
+    proc, robots, log = start_running(tmp_path, "emulator.barrier_timeout_s=1.0")
+    victim = robots[2]
+    victim_id = _robot_id(victim)
+    try:
+        os.kill(victim, signal.SIGSTOP)
+        started = time.monotonic()
+        rc, out, err = finish(proc, timeout=30)
+        assert rc == 1
+        assert f"robot {victim_id} missed the barrier for 1 s" in err
+        assert time.monotonic() - started < 10
+    finally:
+        if alive(victim):
+            os.kill(victim, signal.SIGCONT)
+        kill_all(robots + [proc.pid])
+    assert "missed the barrier" in formation_report(log)["summary"]["error"]
+
+
 def test_hold_policy_keeps_a_dead_robot_at_rest(tmp_path: Path) -> None:
     proc, robots, log = start_running(tmp_path, "emulator.on_timeout=hold", ticks_s=4.0)
     victim = robots[5]
