@@ -11,6 +11,7 @@ $(BIN)/swarm: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet -e '.[dev]'
+	$(BIN)/python -m compileall -q swarm agents  # else a first run compiles in every robot
 	touch $(BIN)/swarm
 
 setup: $(BIN)/swarm
