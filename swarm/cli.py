@@ -28,8 +28,9 @@ ConfigArg = Annotated[Path, typer.Argument(help="Topology config (TOML).", show_
 LogArg = Annotated[Path, typer.Argument(help="Run log (MCAP) written by simulate or run.",
                                         show_default=False)]
 SetOpt = Annotated[list[str] | None, typer.Option(
-    "--set", help="Override a config key, validated like the file: dotted.key=value "
-    "(repeatable), e.g. --set controller.law=tracking --set robots.2.pose=[0,0,0].")]
+    "--set", metavar="KEY=VALUE",
+    help="Override a config key, validated like the file: dotted.key=value (repeatable), "
+    "e.g. --set controller.law=tracking --set robots.2.pose=[0,0,0].")]
 SeedOpt = Annotated[int | None, typer.Option(help="Random seed (overrides run.seed).")]
 OutOpt = Annotated[Path, typer.Option("--out", "-o", help="MCAP log to write.")]
 ProgressOpt = Annotated[bool, typer.Option(help="Show a progress bar on runs over 1 s.")]

@@ -25,6 +25,8 @@ LAWS = ("unified", "regulation", "tracking")
 Z_SOURCES = ("neighbors", "reference")
 HEADING_ERRORS = ("wrapped", "continuous")
 TIMEOUT_POLICIES = ("abort", "hold")
+ROBOT_MODES = ("client", "peer")
+MAX_ROBOT_ID = 2**15 - 1  # robot ids travel as int16
 REQUIRED = object()
 
 
@@ -109,6 +111,7 @@ class RecordSpec:
 class EmulatorSpec:
     barrier_timeout_s: float = 5.0  # wall seconds a robot may miss the barrier
     on_timeout: str = "abort"  # abort | hold
+    robot_mode: str = "client"  # zenoh mode of robot sessions: client | peer
     zenoh: dict[str, Any] = field(default_factory=dict)  # raw zenoh json5 settings
 
 
@@ -361,7 +364,8 @@ def _build(data: dict[str, Any], name: str) -> Config:
                                "k1": None, "k2": None, "lambda2": None})
         if t is None:
             continue
-        rid = c.number(t["id"], f"{where}.id", low=0, strict=False, integer=True)
+        rid = c.number(t["id"], f"{where}.id", low=0, strict=False, high=MAX_ROBOT_ID,
+                       integer=True)
         pose = c.vector(t["pose"], f"{where}.pose", 3)
         gains = {g: c.positive(t[g], f"{where}.{g}") for g in ("k1", "k2", "lambda2")}
         if rid is None:
@@ -372,7 +376,7 @@ def _build(data: dict[str, Any], name: str) -> Config:
         seen[rid] = k
         # a bad pose is already reported: keep the id so edges to it are not reported too
         robots.append(RobotSpec(id=rid, pose=pose or (0.0, 0.0, 0.0), **gains))
-    if not robots and isinstance(top.get("robots"), list):
+    if top.get("robots") == []:
         c.err("robots", "found no robots, expected at least one [[robots]] table")
     ids = [r.id for r in robots]
     id_range = _describe_ids(ids)
@@ -456,7 +460,8 @@ def _build(data: dict[str, Any], name: str) -> Config:
                                     "record.settle_threshold"),
     )
     emu_t = c.table(top.get("emulator", {}), "emulator",
-                    {"barrier_timeout_s": 5.0, "on_timeout": "abort", "zenoh": {}}) or {}
+                    {"barrier_timeout_s": 5.0, "on_timeout": "abort", "robot_mode": "client",
+                     "zenoh": {}}) or {}
     zenoh_t = emu_t.get("zenoh", {})
     if not isinstance(zenoh_t, dict):
         c.err("emulator.zenoh", f"found {_show(zenoh_t)}, expected a table of zenoh settings")
@@ -466,6 +471,8 @@ def _build(data: dict[str, Any], name: str) -> Config:
                                      "emulator.barrier_timeout_s"),
         on_timeout=c.choice(emu_t.get("on_timeout", "abort"), "emulator.on_timeout",
                             TIMEOUT_POLICIES),
+        robot_mode=c.choice(emu_t.get("robot_mode", "client"), "emulator.robot_mode",
+                            ROBOT_MODES),
         zenoh=dict(zenoh_t),
     )
 

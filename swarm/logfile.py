@@ -187,6 +187,10 @@ def read_poses(path: str | Path, ids: list[int]) -> dict[int, np.ndarray]:
     return {i: np.array(sorted(r.values())).reshape(-1, 6) for i, r in rows.items()}
 
 
+def _int_or_none(text: str | None) -> int | None:
+    return int(text) if text is not None and text.lstrip("-").isdigit() else None
+
+
 def formation_report(path: str | Path, threshold: float | None = None) -> dict[str, Any]:
     """Everything ``swarm inspect`` prints, as a JSON-ready dict."""
     info = read_info(path)
@@ -202,7 +206,7 @@ def formation_report(path: str | Path, threshold: float | None = None) -> dict[s
         "duration_s": round(info.duration_s, 9),
         "robots": robot_ids(info),
         "engine": info.metadata.get("run", {}).get("engine"),
-        "seed": info.metadata.get("run", {}).get("seed"),
+        "seed": _int_or_none(info.metadata.get("run", {}).get("seed")),
         "final_rms": float(r[-1]),
         "peak_rms": float(r.max()),
         "settle_threshold": threshold,

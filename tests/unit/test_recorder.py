@@ -118,7 +118,7 @@ def test_metadata(run):
     summary = {k: json.loads(v) for k, v in info.metadata["summary"].items()}
     assert summary == json.loads(json.dumps(result.summary()))
     report = logfile.formation_report(path)
-    assert report["complete"] is True and report["seed"] == "7"
+    assert report["complete"] is True and report["seed"] == 7
     assert report["final_rms"] == pytest.approx(result.rms[-1])
 
 
