@@ -124,8 +124,7 @@ def run_robot(config: Config, robot_id: int, connect: list[str], run_id: str,
 
     overrides = {"transport/unicast/open_timeout": int(connect_timeout_s * 1000),
                  **config.emulator.zenoh}
-    mode = config.emulator.robot_mode
-    with Node(zenoh_config(mode, connect=connect, overrides=overrides)) as node:
+    with Node(zenoh_config("client", connect=connect, overrides=overrides)) as node:
         from_world = decoding(inbox.put, counters, senders={m.WORLD}, kinds=(m.Sensor, m.Control))
         node.subscribe(keys.sensor(robot_id), from_world)
         node.subscribe(keys.control(), from_world)

@@ -25,7 +25,6 @@ LAWS = ("unified", "regulation", "tracking")
 Z_SOURCES = ("neighbors", "reference")
 HEADING_ERRORS = ("wrapped", "continuous")
 TIMEOUT_POLICIES = ("abort", "hold")
-ROBOT_MODES = ("client", "peer")
 MAX_ROBOT_ID = 2**15 - 1  # robot ids travel as int16
 REQUIRED = object()
 
@@ -111,7 +110,6 @@ class RecordSpec:
 class EmulatorSpec:
     barrier_timeout_s: float = 5.0  # wall seconds a robot may miss the barrier
     on_timeout: str = "abort"  # abort | hold
-    robot_mode: str = "client"  # zenoh mode of robot sessions: client | peer
     zenoh: dict[str, Any] = field(default_factory=dict)  # raw zenoh json5 settings
 
 
@@ -460,8 +458,7 @@ def _build(data: dict[str, Any], name: str) -> Config:
                                     "record.settle_threshold"),
     )
     emu_t = c.table(top.get("emulator", {}), "emulator",
-                    {"barrier_timeout_s": 5.0, "on_timeout": "abort", "robot_mode": "client",
-                     "zenoh": {}}) or {}
+                    {"barrier_timeout_s": 5.0, "on_timeout": "abort", "zenoh": {}}) or {}
     zenoh_t = emu_t.get("zenoh", {})
     if not isinstance(zenoh_t, dict):
         c.err("emulator.zenoh", f"found {_show(zenoh_t)}, expected a table of zenoh settings")
@@ -471,8 +468,6 @@ def _build(data: dict[str, Any], name: str) -> Config:
                                      "emulator.barrier_timeout_s"),
         on_timeout=c.choice(emu_t.get("on_timeout", "abort"), "emulator.on_timeout",
                             TIMEOUT_POLICIES),
-        robot_mode=c.choice(emu_t.get("robot_mode", "client"), "emulator.robot_mode",
-                            ROBOT_MODES),
         zenoh=dict(zenoh_t),
     )
 
