@@ -19,7 +19,6 @@ version, wall-clock start) and, at close, ``summary``.
 from __future__ import annotations
 
 import json
-import math
 import time
 from collections import deque
 from pathlib import Path
@@ -30,6 +29,7 @@ import numpy as np
 from foxglove import channels as fch
 from foxglove import messages as fm
 from foxglove.mcap import MCAPWriteOptions
+from orjson import OPT_SERIALIZE_NUMPY, dumps
 
 from swarm import __version__
 from swarm.config import Config
@@ -48,29 +48,6 @@ LEVELS = {"debug": fm.LogLevel.Debug, "info": fm.LogLevel.Info,
           "warning": fm.LogLevel.Warning, "error": fm.LogLevel.Error}
 _PALETTE = [(0.90, 0.30, 0.24), (0.20, 0.60, 0.86), (0.18, 0.80, 0.44), (0.95, 0.61, 0.07),
             (0.61, 0.35, 0.71), (0.10, 0.74, 0.61), (0.91, 0.49, 0.13), (0.36, 0.43, 0.50)]
-
-
-def _num(x: float) -> str:
-    """A float as JSON text; NaN and infinities (no JSON form) become null."""
-    x = float(x)  # repr of a numpy float is "np.float64(...)"
-    return repr(x) if math.isfinite(x) else "null"
-
-
-def _nums(values) -> tuple[str, ...]:
-    """_num of each Python float; one sum tells whether all are finite (the usual case)."""
-    total = sum(values)
-    if total - total == 0.0:
-        return tuple(map(repr, values))
-    return tuple(map(_num, values))
-
-
-def _json_object(keys: tuple[str, ...]) -> str:
-    """A %-template for a flat JSON object of numbers with these keys."""
-    return "{" + ",".join(f'"{k}":%s' for k in keys) + "}"
-
-
-_COMMAND_JSON = _json_object(("v", "omega"))
-_TELEMETRY_JSON = _json_object(TELEMETRY_FIELDS)
 
 
 def _json_schema(name: str) -> foxglove.Schema:
@@ -169,12 +146,13 @@ class Recorder:
                                         poses=robot_poses[: self.n]), log_time=ns)
         self._ref_pose.log(fm.PoseInFrame(timestamp=stamp, frame_id="world",
                                           pose=robot_poses[self.n]), log_time=ns)
-        # JSON text built directly: 3x cheaper than dicts through json.dumps
+        # orjson: ~2.5x faster than formatting floats in Python; NaN (a held robot) -> null
         for r, out in enumerate(outputs):
-            self._cmd[r].log(_COMMAND_JSON % _nums(out[0:2]), log_time=ns)
-            self._tel[r].log(_TELEMETRY_JSON % _nums(out[4:11]), log_time=ns)
-        errors_json = ",".join(_nums(errors.tolist()))
-        self._err.log(f'{{"rms":{_num(rms_value)},"errors":[{errors_json}]}}', log_time=ns)
+            self._cmd[r].log(dumps({"v": out[0], "omega": out[1]}), log_time=ns)
+            tel = dict(zip(TELEMETRY_FIELDS, out[4:11], strict=True))
+            self._tel[r].log(dumps(tel), log_time=ns)
+        self._err.log(dumps({"rms": float(rms_value), "errors": errors},
+                            option=OPT_SERIALIZE_NUMPY), log_time=ns)
         if k % self._flush_every == self._flush_every - 1:
             self._writer.flush()
         if k % self._scene_every == 0:
