@@ -13,6 +13,7 @@ JSON workload (the recorder's numeric topics): per tick and robot one swarm.Comm
 {v, omega} and one swarm.Telemetry (7 numbers), with
   sdk_json        foxglove.Channel(schema=named foxglove.Schema("jsonschema")).log(dict)
   sdk_json_text   the same channels, .log(str) of JSON text from a %-template of repr()s
+  sdk_json_orjson the same channels, .log(bytes) from orjson.dumps(dict) (the recorder's way)
   mcap_json       mcap.writer.Writer, json.dumps(dict).encode()
 All writers use zstd chunks of 1 MiB (each library's default level).
 
@@ -41,7 +42,7 @@ from pathlib import Path
 
 DT_NS = 10_000_000
 POSE_VARIANTS = ("sdk_typed", "protobuf", "protobuf_reuse")
-JSON_VARIANTS = ("sdk_json", "sdk_json_text", "mcap_json")
+JSON_VARIANTS = ("sdk_json", "sdk_json_text", "sdk_json_orjson", "mcap_json")
 BASE_CALLS = 50_000
 TELEMETRY = ("rho", "phi", "alpha", "theta_err", "z", "v_bar", "omega_bar")
 
@@ -175,35 +176,11 @@ def write_protobuf_reuse(path: str, rows) -> int:
     return count
 
 
-def write_sdk_json(path: str, rows) -> int:
+def write_sdk_json(path: str, rows, encode: str = "dict") -> int:
+    """foxglove-sdk JSON channels fed dicts (``dict``), JSON text from a %-template of
+    repr()s (``text``), or orjson bytes (``orjson``, what swarm/recorder.py does)."""
     import foxglove
-    from foxglove.mcap import MCAPWriteOptions
-
-    robots = len(rows[0])
-    ctx = foxglove.Context()
-    writer = foxglove.open_mcap(path, allow_overwrite=True, context=ctx,
-                                writer_options=MCAPWriteOptions(compression_threads=0))
-    cmd_s = foxglove.Schema(name="swarm.Command", encoding="jsonschema",
-                            data=_jsonschema("swarm.Command", ("v", "omega")))
-    tel_s = foxglove.Schema(name="swarm.Telemetry", encoding="jsonschema",
-                            data=_jsonschema("swarm.Telemetry", TELEMETRY))
-    cmd = [foxglove.Channel(f"/robots/{r}/command", schema=cmd_s, message_encoding="json",
-                            context=ctx) for r in range(robots)]
-    tel = [foxglove.Channel(f"/robots/{r}/telemetry", schema=tel_s, message_encoding="json",
-                            context=ctx) for r in range(robots)]
-    count = 0
-    for k, row in enumerate(rows):
-        ns = k * DT_NS
-        for r, vals in enumerate(row):
-            cmd[r].log({"v": vals[0], "omega": vals[1]}, log_time=ns)
-            tel[r].log(dict(zip(TELEMETRY, vals[2:], strict=True)), log_time=ns)
-        count += 2 * robots
-    writer.close()
-    return count
-
-
-def write_sdk_json_text(path: str, rows) -> int:
-    import foxglove
+    import orjson
     from foxglove.mcap import MCAPWriteOptions
 
     robots = len(rows[0])
@@ -224,8 +201,16 @@ def write_sdk_json_text(path: str, rows) -> int:
     for k, row in enumerate(rows):
         ns = k * DT_NS
         for r, vals in enumerate(row):
-            cmd[r].log(cmd_t % vals[:2], log_time=ns)
-            tel[r].log(tel_t % vals[2:], log_time=ns)
+            if encode == "text":
+                cmd[r].log(cmd_t % vals[:2], log_time=ns)
+                tel[r].log(tel_t % vals[2:], log_time=ns)
+                continue
+            c = {"v": vals[0], "omega": vals[1]}
+            t = dict(zip(TELEMETRY, vals[2:], strict=True))
+            if encode == "orjson":
+                c, t = orjson.dumps(c), orjson.dumps(t)
+            cmd[r].log(c, log_time=ns)
+            tel[r].log(t, log_time=ns)
         count += 2 * robots
     writer.close()
     return count
@@ -259,7 +244,8 @@ def write_mcap_json(path: str, rows) -> int:
 
 WRITERS = {"sdk_typed": write_sdk_typed, "protobuf": write_protobuf,
            "protobuf_reuse": write_protobuf_reuse, "sdk_json": write_sdk_json,
-           "sdk_json_text": write_sdk_json_text,
+           "sdk_json_text": lambda p, r: write_sdk_json(p, r, "text"),
+           "sdk_json_orjson": lambda p, r: write_sdk_json(p, r, "orjson"),
            "mcap_json": write_mcap_json}
 
 
@@ -378,7 +364,6 @@ def run_all(args) -> int:
               f"--repeats {args.repeats}")
         print(f"machine: nproc {os.cpu_count()}, Python {platform.python_version()}, "
               f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
-        print(f"python: {sys.executable}")
         print("versions: " + ", ".join(f"{p} {version(p)}" for p in (
             "foxglove-sdk", "mcap", "mcap-protobuf-support", "foxglove-schemas-protobuf",
             "protobuf", "zstandard")))
