@@ -3,8 +3,8 @@
 It subscribes to its own sensor readings and its in-neighbours' reports, never to
 anything global. Lockstep (DESIGN.md "Time"): it computes tick k once it holds its
 tick-k readings and each in-neighbour's tick-(k-1) report, then publishes its own
-report: command, broadcast and telemetry in one message. It leaves when the world says STOP, and by
-itself within 2 s when the world's liveliness token disappears.
+report: command, broadcast and telemetry in one message. It leaves when the world says
+STOP, and by itself within 2 s when the world's liveliness token disappears.
 
 :class:`RobotLogic` is the transport-free part (fed messages, returns messages), so it
 can be tested with scripted inputs; :func:`run_robot` wires it to zenoh.

@@ -1,0 +1,143 @@
+"""The robot process's protocol logic (agents.robot.RobotLogic) fed scripted messages.
+
+No network: the messages a robot would receive are built by hand, in the spirit of
+dora-rs' MockNode; the zenoh wiring is covered by tests/integration.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from agents.controller import controller_for
+from agents.robot import RobotLogic
+from swarm import messages as m
+from swarm.config import config_from_dict
+
+NAN = float("nan")
+
+
+def config():
+    """Leader 0, robot 1 listens to 0, robot 2 listens to 0 and 1 (weights 1 and 3)."""
+    return config_from_dict({
+        "run": {"dt_s": 0.01, "duration_s": 1.0, "leader": 0},
+        "robots": [{"id": 0, "pose": [0.0, 0.0, 0.0]}, {"id": 1, "pose": [-1.0, -1.0, 0.5]},
+                   {"id": 2, "pose": [2.0, -1.0, -0.5]}],
+        "edges": [{"from": 0, "to": 1, "offset": [-1.0, 0.0]},
+                  {"from": 0, "to": 2, "offset": [0.0, -1.0]},
+                  {"from": 1, "to": 2, "weight": 3.0, "offset": [1.0, -1.0]}],
+        "reference": {"v_d": {"kind": "constant", "value": 1.0},
+                      "omega_d": {"kind": "constant", "value": 0.2}},
+        "controller": {"z_source": "reference"},
+    }, "three")
+
+
+def sensor(tick, robot, sources, held=()):
+    readings = tuple(m.Reading(s, 1.0 + s, -0.5 * s, 0.1 * s, s in held) for s in sources)
+    return m.Sensor(tick, robot, 0.3, NAN, NAN, readings)
+
+
+def report(tick, sender, v=0.5, omega=-0.2, ref_v=1.0, ref_omega=0.2):
+    return m.Report(tick, sender, v, omega, ref_v, ref_omega, *[0.0] * 7)
+
+
+def test_first_tick_needs_only_the_readings():
+    robot = RobotLogic(config(), 2)
+    assert not robot.ready()
+    robot.offer(sensor(0, 2, [0, 1]))
+    assert robot.ready()
+    out = robot.step()
+    assert (out.tick, out.sender) == (0, 2)
+    assert (out[13], robot.next_tick) == (0, 1)  # nothing dropped; next tick is 1
+
+
+def test_waits_for_every_in_neighbour_report_of_the_previous_tick():
+    robot = RobotLogic(config(), 2)
+    robot.offer(sensor(0, 2, [0, 1]))
+    robot.step()
+    robot.offer(sensor(1, 2, [0, 1]))
+    assert not robot.ready()
+    robot.offer(report(0, 0))
+    assert not robot.ready()  # robot 1's tick-0 report is still missing
+    robot.offer(report(1, 1))  # a report of the wrong tick does not count
+    assert not robot.ready()
+    robot.offer(report(0, 1))
+    assert robot.ready()
+
+
+def test_report_is_the_controller_output_on_the_received_values():
+    cfg = config()
+    robot, twin = RobotLogic(cfg, 2), controller_for(cfg, 2)
+    s0, s1 = sensor(0, 2, [0, 1]), sensor(1, 2, [0, 1])
+    robot.offer(s0)
+    robot.step()
+    twin.step(0.3, [(r.rel_x, r.rel_y, r.rel_heading) for r in s0.neighbors], [(0.0,) * 4] * 2)
+    for msg in (s1, report(0, 0, 0.4, 0.1, 1.0, 0.2), report(0, 1, -0.3, 0.5, 0.8, 0.1)):
+        robot.offer(msg)
+    out = robot.step()
+    expect = twin.step(0.3, [(r.rel_x, r.rel_y, r.rel_heading) for r in s1.neighbors],
+                       [(0.4, 0.1, 1.0, 0.2), (-0.3, 0.5, 0.8, 0.1)])
+    assert tuple(out[2:13]) == tuple(expect)
+    # weighted (1, 3) averages of the neighbours' reports, (7) and the reference estimate
+    assert expect.v_bar == pytest.approx((0.4 + 3 * -0.3) / 4)
+    assert expect.ref_v == pytest.approx((1.0 + 3 * 0.8) / 4)
+
+
+def test_a_held_neighbour_counts_as_at_rest_and_is_not_waited_for():
+    robot = RobotLogic(config(), 2)
+    robot.offer(sensor(0, 2, [0, 1]))
+    robot.step()
+    robot.offer(sensor(1, 2, [0, 1], held={1}))
+    robot.offer(report(0, 0, 0.4, 0.0, 1.0, 0.0))
+    assert robot.ready()
+    out = robot.step()
+    assert out[11] == pytest.approx(0.4 / 4)  # v_bar: robot 1 at rest, weight 3
+
+
+def test_the_leader_uses_the_reference_velocity_from_its_readings():
+    robot = RobotLogic(config(), 0)
+    robot.offer(m.Sensor(0, 0, 0.0, 1.0, 0.2, (m.Reading(m.REFERENCE, 0.0, 0.0, 0.0),)))
+    out = robot.step()
+    assert (out.v, out.omega) == pytest.approx((1.0, 0.2))  # rho = 0: (27)-(28)
+    assert (out.ref_v, out.ref_omega) == (1.0, 0.2)
+
+
+@pytest.mark.parametrize("msg", [
+    sensor(0, 1, [0]),  # another robot's readings
+    sensor(0, 2, [1, 0]),  # readings of the wrong neighbours (order matters)
+    report(0, 5),  # a robot that is not an in-neighbour
+    m.Control(0, m.STOP),  # not for the logic
+])
+def test_misfit_messages_are_dropped_and_counted(msg):
+    robot = RobotLogic(config(), 2)
+    robot.offer(msg)
+    assert robot.dropped == 1 and not robot.ready()
+    robot.offer(sensor(0, 2, [0, 1]))
+    assert robot.ready()
+    assert robot.step(transport_dropped=2)[13] == 3  # own drops + the transport's
+
+
+def test_old_ticks_are_dropped_and_state_is_not_kept_forever():
+    robot = RobotLogic(config(), 1)
+    for k in range(50):
+        robot.offer(sensor(k, 1, [0]))
+        if k:
+            robot.offer(report(k - 1, 0))
+        robot.step()
+    robot.offer(sensor(10, 1, [0]))  # a tick long done
+    robot.offer(report(3, 0))
+    assert robot.dropped == 2
+    assert not robot._sensors and len(robot._reports) <= 1
+
+
+def test_unknown_robot_is_rejected():
+    with pytest.raises(ValueError, match="robot 9"):
+        RobotLogic(config(), 9)
+
+
+def test_outputs_are_plain_floats():
+    robot = RobotLogic(config(), 1)
+    robot.offer(sensor(0, 1, [0]))
+    out = robot.step()
+    assert all(type(x) is float for x in out[2:13]) and not math.isnan(out.rho)
