@@ -113,8 +113,8 @@ class World:
                 self._open_barrier(k)
                 self._publish_sensors(k)
                 if pending is not None:
-                    self._record(*pending)
-                    pending = None
+                    record, pending = pending, None  # never written twice if interrupted
+                    self._record(*record)
                 self._wait_barrier(k, barrier_timeout_s, policy, exited)
                 refs = model.references()
                 errors = model.formation_errors(refs)
