@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import functools
 import json
+import signal
 import sys
 import time
 from pathlib import Path
@@ -14,6 +15,7 @@ import typer
 
 from swarm import __version__
 from swarm.errors import SwarmError
+from swarm.interrupts import StopFlag
 
 app = typer.Typer(
     help="Emulate a swarm of unicycle robots under a distributed formation controller.\n\n"
@@ -178,7 +180,8 @@ def simulate(
         for w in cfg.warnings:
             rec.event(0, "warning", w)
         try:
-            result = run_engine(cfg, rec, progress=bar)
+            with StopFlag() as stop:
+                result = run_engine(cfg, rec, progress=bar, stop=lambda: bool(stop))
         finally:
             bar.close()
         summary = result.summary()
@@ -187,7 +190,8 @@ def simulate(
         rec.close(summary)
     print_summary(summary, out, time.perf_counter() - start)
     if result.interrupted:
-        raise typer.Exit(130)
+        typer.echo("interrupted; the log is finalised and readable", err=True)
+        raise typer.Exit(143 if stop.signum == signal.SIGTERM else 130)
 
 
 @command()

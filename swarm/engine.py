@@ -51,11 +51,13 @@ class RunResult:
 
 
 def simulate(config: Config, recorder: Recorder | None = None, *, keep_poses: bool = False,
-             progress: Callable[[int, int], None] | None = None) -> RunResult:
+             progress: Callable[[int, int], None] | None = None,
+             stop: Callable[[], bool] | None = None) -> RunResult:
     """Run ``config`` for run.ticks ticks; record each tick if a recorder is given.
 
-    progress(k, total) is called every 100 ticks. A KeyboardInterrupt ends the run
-    early with ``interrupted=True`` (the caller still closes the recorder).
+    progress(k, total) is called every 100 ticks. When stop() becomes true (checked
+    before each tick, e.g. a swarm.interrupts.StopFlag) the run ends early with
+    ``interrupted=True``; the caller still closes the recorder.
     """
     world = WorldModel(config)
     n = world.n
@@ -69,30 +71,31 @@ def simulate(config: Config, recorder: Recorder | None = None, *, keep_poses: bo
     poses = np.zeros((ticks, n, 3)) if keep_poses else None
     k = 0
     interrupted = False
-    try:
-        for k in range(ticks):
-            v_d, w_d = world.reference_velocity()
-            heading, rel_pos, rel_heading = world.sense()
-            board[n] = (v_d, w_d, v_d, w_d)
-            heading = heading.tolist()
-            readings = list(zip(rel_pos.real.tolist(), rel_pos.imag.tolist(),
-                                rel_heading.tolist(), strict=True))
-            outs = [ctl.step(heading[i], readings[s:e], [board[j] for j in src])
-                    for i, (ctl, s, e, src) in enumerate(robots)]
-            refs = world.references()
-            errors = world.formation_errors(refs)
-            rms_series[k] = rms(errors)
-            if poses is not None:
-                poses[k] = world.poses[:n]
-            if recorder is not None:
-                recorder.tick(k, world.poses, refs, outs, errors, rms_series[k])
-            world.advance([o.v for o in outs], [o.omega for o in outs])
-            board[:n] = [o[:4] for o in outs]
-            if progress is not None and k % 100 == 0:
-                progress(k, ticks)
+    for k in range(ticks):
+        if stop is not None and stop():
+            interrupted = True
+            break
+        v_d, w_d = world.reference_velocity()
+        heading, rel_pos, rel_heading = world.sense()
+        board[n] = (v_d, w_d, v_d, w_d)
+        heading = heading.tolist()
+        readings = list(zip(rel_pos.real.tolist(), rel_pos.imag.tolist(),
+                            rel_heading.tolist(), strict=True))
+        outs = [ctl.step(heading[i], readings[s:e], [board[j] for j in src])
+                for i, (ctl, s, e, src) in enumerate(robots)]
+        refs = world.references()
+        errors = world.formation_errors(refs)
+        rms_series[k] = rms(errors)
+        if poses is not None:
+            poses[k] = world.poses[:n]
+        if recorder is not None:
+            recorder.tick(k, world.poses, refs, outs, errors, rms_series[k])
+        world.advance([o.v for o in outs], [o.omega for o in outs])
+        board[:n] = [o[:4] for o in outs]
+        if progress is not None and k % 100 == 0:
+            progress(k, ticks)
+    else:
         k = ticks
-    except KeyboardInterrupt:
-        interrupted = True
     return RunResult(t=t[:k], rms=rms_series[:k], final_poses=world.poses[:n].copy(),
                      threshold=config.record.settle_threshold,
                      poses=None if poses is None else poses[:k], interrupted=interrupted)

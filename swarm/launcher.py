@@ -17,13 +17,13 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from swarm.config import Config
 from swarm.engine import RunResult
 from swarm.errors import RunError
+from swarm.interrupts import StopFlag
 from swarm.recorder import Recorder
 from swarm.transport import Keys, Node, free_tcp_port, new_run_id, zenoh_config
 from swarm.world import World
@@ -41,22 +41,6 @@ class Outcome:
     robot_exit_codes: dict[int, int | None] = field(default_factory=dict)
     launch_s: float = 0.0  # launch to first tick, wall seconds
     robot_peak_rss_mb: dict[int, float] = field(default_factory=dict)  # sampled while running
-
-
-@contextmanager
-def _signals():
-    """Turn SIGTERM into KeyboardInterrupt in the main thread; report which came."""
-    seen = {"signal": None}
-
-    def on_term(signum, frame):
-        seen["signal"] = signum
-        raise KeyboardInterrupt
-
-    old = signal.signal(signal.SIGTERM, on_term)
-    try:
-        yield seen
-    finally:
-        signal.signal(signal.SIGTERM, old)
 
 
 class RobotProcesses:
@@ -136,7 +120,7 @@ def serve(config: Config, out: Path, *, spawn: bool, listen: str | None = None,
                         extra_metadata={"run_id": run_id, "endpoint": endpoint})
     robots: RobotProcesses | None = None
     outcome = Outcome(None, EXIT_FAILED)
-    with tempfile.TemporaryDirectory(prefix="swarm-run-") as tmp, _signals() as sig:
+    with tempfile.TemporaryDirectory(prefix="swarm-run-") as tmp, StopFlag() as stop:
         try:
             with Node(zenoh_config("router", listen=[endpoint],
                                    overrides=config.emulator.zenoh)) as node:
@@ -149,7 +133,7 @@ def serve(config: Config, out: Path, *, spawn: bool, listen: str | None = None,
                 else:
                     say(f"world listening on {endpoint}, run id {run_id}; start robots with: "
                         f"swarm robot CONFIG --id N --connect {endpoint} --run-id {run_id}")
-                _wait_for_robots(node, keys, config.ids, wait_s, robots)
+                _wait_for_robots(node, keys, config.ids, wait_s, robots, stop)
                 outcome.launch_s = time.monotonic() - start
                 recorder.event(0, "info", f"{len(config.ids)} robots alive; running")
                 say(f"running: {len(config.ids)} robots alive after {outcome.launch_s:.2f} s "
@@ -164,7 +148,7 @@ def serve(config: Config, out: Path, *, spawn: bool, listen: str | None = None,
                 result = world.run(barrier_timeout_s=config.emulator.barrier_timeout_s,
                                    policy=config.emulator.on_timeout,
                                    exited=robots.exited if robots else None,
-                                   progress=on_progress)
+                                   progress=on_progress, stop=lambda: bool(stop))
                 outcome.result = result
                 if result.error:
                     outcome.error = result.error
@@ -175,15 +159,15 @@ def serve(config: Config, out: Path, *, spawn: bool, listen: str | None = None,
                 if outcome.error:
                     outcome.exit_code = EXIT_FAILED
                 elif result.interrupted:
-                    outcome.exit_code = EXIT_SIGTERM if sig["signal"] else EXIT_SIGINT
+                    outcome.exit_code = _interrupted_code(stop)
                 else:
                     outcome.exit_code = EXIT_OK
                 if robots:  # while the router is up: they are leaving on STOP
                     outcome.robot_exit_codes = robots.stop()
                 else:  # robots started by hand: let them hear STOP before the router goes
                     node.wait_gone(keys.all_robots_alive(), timeout=2.0)
-        except KeyboardInterrupt:
-            outcome.exit_code = EXIT_SIGTERM if sig["signal"] else EXIT_SIGINT
+        except (KeyboardInterrupt, _NotStarted):
+            outcome.exit_code = _interrupted_code(stop)
             outcome.error = outcome.error or "interrupted before the first tick"
         except RunError as exc:
             outcome.error = str(exc)
@@ -200,8 +184,16 @@ def serve(config: Config, out: Path, *, spawn: bool, listen: str | None = None,
     return outcome
 
 
+class _NotStarted(Exception):
+    """Stopped (Ctrl-C, SIGTERM) while waiting for the robots."""
+
+
+def _interrupted_code(stop: StopFlag) -> int:
+    return EXIT_SIGTERM if stop.signum == signal.SIGTERM else EXIT_SIGINT
+
+
 def _wait_for_robots(node: Node, keys: Keys, ids: list[int], wait_s: float,
-                     robots: RobotProcesses | None) -> None:
+                     robots: RobotProcesses | None, stop: StopFlag) -> None:
     """Block until every robot's liveliness token is up; fail fast if a child dies."""
     expected = {keys.robot_alive(rid) for rid in ids}
     deadline = time.monotonic() + wait_s
@@ -209,6 +201,8 @@ def _wait_for_robots(node: Node, keys: Keys, ids: list[int], wait_s: float,
         missing = node.wait_alive(keys.all_robots_alive(), expected, timeout=0.2)
         if not missing:
             return
+        if stop:
+            raise _NotStarted
         if robots:
             for rid, code in sorted(robots.exited().items()):
                 raise RunError(f"robot {rid} exited with code {code} before the run started: "

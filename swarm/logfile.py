@@ -194,7 +194,10 @@ def _int_or_none(text: str | None) -> int | None:
 def formation_report(path: str | Path, threshold: float | None = None) -> dict[str, Any]:
     """Everything ``swarm inspect`` prints, as a JSON-ready dict."""
     info = read_info(path)
-    t, r, _ = read_formation(path)
+    try:
+        t, r, _ = read_formation(path)
+    except LogError:  # a run that failed before its first tick
+        t, r = np.zeros(0), np.zeros(0)
     if threshold is None:
         cfg = json.loads(info.metadata.get("config", {}).get("json", "{}"))
         threshold = float(cfg.get("record", {}).get("settle_threshold", 0.05))
@@ -207,10 +210,10 @@ def formation_report(path: str | Path, threshold: float | None = None) -> dict[s
         "robots": robot_ids(info),
         "engine": info.metadata.get("run", {}).get("engine"),
         "seed": _int_or_none(info.metadata.get("run", {}).get("seed")),
-        "final_rms": float(r[-1]),
-        "peak_rms": float(r.max()),
+        "final_rms": float(r[-1]) if len(r) else None,
+        "peak_rms": float(r.max()) if len(r) else None,
         "settle_threshold": threshold,
-        "settling_time_s": settling_time(t, r, threshold),
+        "settling_time_s": settling_time(t, r, threshold) if len(r) else None,
         "complete": bool(summary) and not summary.get("interrupted", False),
         "summary": summary,
     }

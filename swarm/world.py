@@ -34,6 +34,10 @@ NAN = float("nan")
 HELD = Output(0.0, 0.0, *[NAN] * 9)  # what a held robot "reports": at rest, no telemetry
 
 
+class _Stopped(Exception):
+    """Raised inside the loop when stop() turns true."""
+
+
 class World:
     """Runs the lockstep loop of one run over an open zenoh ``node``."""
 
@@ -95,12 +99,16 @@ class World:
     # --------------------------------------------------------------- the loop
     def run(self, *, barrier_timeout_s: float, policy: str,
             exited: Callable[[], dict[int, int]] | None = None,
-            progress: Callable[[int, int], None] | None = None) -> RunResult:
-        """Run every tick; return the result (``interrupted`` on KeyboardInterrupt).
+            progress: Callable[[int, int], None] | None = None,
+            stop: Callable[[], bool] | None = None) -> RunResult:
+        """Run every tick; return the result.
 
         exited(): robot id -> exit code of robot processes that have ended (launcher).
-        A robot failing under policy ``abort`` ends the run early with ``error`` set.
+        stop(): true once the run must end (Ctrl-C, SIGTERM), checked before each tick and
+        while waiting at the barrier; the result is then ``interrupted``. A robot failing
+        under policy ``abort`` ends the run early with ``error`` set.
         """
+        self._stop = stop or (lambda: False)
         model, ticks = self.model, self.config.run.ticks
         t = np.arange(ticks) * self.config.run.dt_s
         rms_series = np.zeros(ticks)
@@ -110,6 +118,8 @@ class World:
         k = 0
         try:
             for k in range(ticks):
+                if self._stop():
+                    raise _Stopped
                 self._open_barrier(k)
                 self._publish_sensors(k)
                 if pending is not None:
@@ -127,7 +137,7 @@ class World:
                 if progress is not None and k % 100 == 0:
                     progress(k, ticks)
             k = ticks
-        except KeyboardInterrupt:
+        except _Stopped:
             interrupted = True
         except RunError as exc:
             error = str(exc)
@@ -206,6 +216,8 @@ class World:
                     self._complete.clear()  # woken by liveliness or timed out: wait again
             if done and not gone:
                 return
+            if self._stop():
+                raise _Stopped
             for i in sorted(gone):
                 if i not in self.held:
                     self._fault(k, i, "lost its liveliness token (process gone)", policy)

@@ -268,6 +268,7 @@ def test_silent_robot_misses_the_barrier(tmp_path: Path) -> None:
     victim = robots[2]
     victim_id = _robot_id(victim)
     try:
+        time.sleep(0.3)  # some ticks first, so the log has a partial run to show
         os.kill(victim, signal.SIGSTOP)
         started = time.monotonic()
         rc, out, err = finish(proc, timeout=30)
@@ -317,6 +318,27 @@ def test_robots_leave_by_themselves_when_the_world_dies(tmp_path: Path) -> None:
     # a killed writer still leaves what it finished: one chunk per simulated second
     report = formation_report(log)
     assert not report["complete"] and report["topics"]["/formation/error"] >= 100
+
+
+@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_interrupted_simulate_finalises_the_log(tmp_path: Path, sig: int, code: int) -> None:
+    log = tmp_path / "sim.mcap"
+    cli = swarm_cli("simulate", str(TRACKING), "--out", str(log), "--no-progress",
+                    "--set", "run.duration_s=600")
+    try:
+        deadline = time.monotonic() + 30
+        while (not log.exists() or log.stat().st_size < 1_000_000) and \
+                time.monotonic() < deadline:
+            time.sleep(0.05)
+        cli.send_signal(sig)
+        rc, out, err = finish(cli, timeout=30)
+        assert rc == code, err
+        assert "interrupted" in out
+    finally:
+        kill_all([cli.pid])
+    report = formation_report(log)
+    assert report["summary"]["interrupted"] is True and not report["complete"]
+    assert report["topics"]["/formation/error"] == report["summary"]["ticks"] > 0
 
 
 def test_killed_simulate_leaves_a_readable_log(tmp_path: Path) -> None:
