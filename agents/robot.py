@@ -24,6 +24,7 @@ from pathlib import Path
 from agents.controller import controller_for
 from swarm import messages as m
 from swarm.config import Config, config_from_dict, load_config
+from swarm.errors import ConfigError
 
 EXIT_OK, EXIT_WORLD_GONE, EXIT_ERROR = 0, 3, 1
 WORLD_GONE = object()  # inbox sentinel: the world's liveliness token vanished
@@ -41,7 +42,8 @@ class RobotLogic:
 
     def __init__(self, config: Config, robot_id: int):
         if robot_id not in config.ids:
-            raise ValueError(f"robot {robot_id} is not in {config.name} (robots: {config.ids})")
+            raise ConfigError([f"{config.name}: --id: robot {robot_id} is not in the config "
+                               f"(robots: {config.ids})"])
         self.id = robot_id
         self.sources = [e.source for e in config.in_edges(robot_id)]
         self.in_neighbors = {s for s in self.sources if s != m.REFERENCE}
@@ -61,6 +63,14 @@ class RobotLogic:
                 return
             if self.next_tick is None:
                 self.next_tick = msg.tick
+            elif msg.tick > self.next_tick and self.next_tick in self._sensors:
+                # the world has moved past a tick we could not finish (it holds us at
+                # rest): drop what is left of it and rejoin at this tick
+                self.dropped += len([t for t in self._sensors if t < msg.tick])
+                self._sensors = {}
+                self._reports = {key: r for key, r in self._reports.items()
+                                 if key[1] >= msg.tick - 1}
+                self.next_tick, self._first = msg.tick, True
             self._sensors[msg.tick] = msg
         elif isinstance(msg, m.Report):
             if msg.sender not in self.in_neighbors or (
@@ -174,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
         config = load_any(args.config, args.set)
         run_id = args.run_id or default_run_id(config)
         return run_robot(config, args.id, args.connect, run_id)
-    except (SwarmError, ValueError, RuntimeError) as exc:
+    except SwarmError as exc:
         print(f"robot {args.id}: error: {exc}", file=sys.stderr)
         return EXIT_ERROR
     except KeyboardInterrupt:

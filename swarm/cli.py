@@ -146,7 +146,9 @@ def print_summary(summary: dict, out: Path, wall_s: float) -> None:
     fmt = lambda v, unit="": "-" if v is None else f"{v:.4g}{unit}"  # noqa: E731
     ticks = summary["ticks"]
     rate = ticks / wall_s if wall_s > 0 else float("inf")
-    typer.echo(f"{'interrupted' if summary['interrupted'] else 'done'}: {ticks} ticks, "
+    state = "aborted" if summary.get("error") else \
+        "interrupted" if summary["interrupted"] else "done"
+    typer.echo(f"{state}: {ticks} ticks, "
                f"{summary['simulated_s']:g} s simulated in {wall_s:.2f} s wall "
                f"({rate:,.0f} ticks/s, {summary['simulated_s'] / max(wall_s, 1e-9):.1f}x "
                "real time)")
@@ -175,18 +177,12 @@ def simulate(
     bar = _Progress(cfg.run.ticks, cfg.run.dt_s, progress and sys.stderr.isatty())
     start = time.perf_counter()
     with Recorder(out, cfg, engine="inprocess") as rec:
-        rec.event(0, "info", f"simulate {cfg.name}: {len(cfg.robots)} robots, "
-                  f"{cfg.run.ticks} ticks, seed {cfg.run.seed}")
-        for w in cfg.warnings:
-            rec.event(0, "warning", w)
         try:
             with StopFlag() as stop:
                 result = run_engine(cfg, rec, progress=bar, stop=lambda: bool(stop))
         finally:
             bar.close()
         summary = result.summary()
-        rec.event(max(summary["ticks"] - 1, 0), "warning" if result.interrupted else "info",
-                  "interrupted" if result.interrupted else "run complete")
         rec.close(summary)
     print_summary(summary, out, time.perf_counter() - start)
     if result.interrupted:
@@ -216,7 +212,7 @@ def inspect(
     typer.echo(f"  final RMS {fmt(report['final_rms'], ' m')}, peak RMS "
                f"{fmt(report['peak_rms'], ' m')}, settling time (RMS < "
                f"{report['settle_threshold']:g} m) {fmt(report['settling_time_s'], ' s')}")
-    width = max(len(t) for t in report["topics"])
+    width = max((len(t) for t in report["topics"]), default=0)
     for topic, count in report["topics"].items():
         typer.echo(f"  {topic:<{width}}  {count}")
 

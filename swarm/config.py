@@ -26,6 +26,8 @@ Z_SOURCES = ("neighbors", "reference")
 HEADING_ERRORS = ("wrapped", "continuous")
 TIMEOUT_POLICIES = ("abort", "hold")
 MAX_ROBOT_ID = 2**15 - 1  # robot ids travel as int16
+MIN_DT_S = 1e-6  # log times are integer nanoseconds
+MAX_TICKS = 1e9
 REQUIRED = object()
 
 
@@ -211,7 +213,13 @@ class _Checker:
             shown = repr(value) if isinstance(value, float) else _show(value)  # 0.0, not 0
             self.err(where, f"found {shown}, expected {kind}")
             return None
-        if not math.isfinite(value):
+        try:
+            finite = math.isfinite(value)
+        except OverflowError:  # an integer too large for a float
+            self.err(where, f"found an integer of {len(str(value))} digits, expected {kind} "
+                     "that fits in 64 bits")
+            return None
+        if not finite:
             self.err(where, f"found {_show(value)}, expected a finite number")
             return None
         if low is not None and (value <= low if strict else value < low):
@@ -325,11 +333,20 @@ def _build(data: dict[str, Any], name: str) -> Config:
     }) or {}
 
     # [run]
-    run_t = c.table(top.get("run", {}), "run",
-                    {"dt_s": REQUIRED, "duration_s": REQUIRED, "seed": 0, "leader": None}) or {}
+    run_t = {} if top.get("run") is None else c.table(  # a missing [run] is reported once
+        top["run"], "run", {"dt_s": REQUIRED, "duration_s": REQUIRED, "seed": 0,
+                            "leader": None}) or {}
     dt = c.positive(run_t.get("dt_s"), "run.dt_s")
     duration = c.positive(run_t.get("duration_s"), "run.duration_s")
-    seed = c.number(run_t.get("seed", 0), "run.seed", low=0, strict=False, integer=True)
+    if dt is not None and dt < MIN_DT_S:
+        c.err("run.dt_s", f"found {_show(dt)}, expected at least {MIN_DT_S:g} s "
+              "(log times are in nanoseconds)")
+        dt = None
+    if dt is not None and duration is not None and duration / dt > MAX_TICKS:
+        c.err("run.duration_s", f"found {_show(duration)} s = {duration / dt:.3g} ticks of "
+              f"{_show(dt)} s, expected at most {MAX_TICKS:.0e} ticks")
+    seed = c.number(run_t.get("seed", 0), "run.seed", low=0, strict=False, high=2**63 - 1,
+                    integer=True)
     leader = run_t.get("leader")
     if leader is not None:
         leader = c.number(leader, "run.leader", integer=True)
@@ -356,7 +373,7 @@ def _build(data: dict[str, Any], name: str) -> Config:
     # [[robots]]
     robots: list[RobotSpec] = []
     seen: dict[int, int] = {}
-    for k, r in enumerate(c.array(top.get("robots", []), "robots")):
+    for k, r in enumerate(c.array(top.get("robots") or [], "robots")):
         where = f"robots[{k}]"
         t = c.table(r, where, {"id": REQUIRED, "pose": REQUIRED,
                                "k1": None, "k2": None, "lambda2": None})
@@ -382,7 +399,7 @@ def _build(data: dict[str, Any], name: str) -> Config:
     # [[edges]]
     edges: list[EdgeSpec] = []
     pairs: dict[tuple[int, int], int] = {}
-    for k, e in enumerate(c.array(top.get("edges", []), "edges")):
+    for k, e in enumerate(c.array(top.get("edges") or [], "edges")):
         where = f"edges[{k}]"
         t = c.table(e, where, {"from": REQUIRED, "to": REQUIRED, "weight": 1.0,
                                "offset": REQUIRED})
@@ -452,8 +469,10 @@ def _build(data: dict[str, Any], name: str) -> Config:
     rec_t = c.table(top.get("record", {}), "record",
                     {"scene_rate_hz": 10.0, "trail_s": 20.0, "settle_threshold": 0.05}) or {}
     record = RecordSpec(
-        scene_rate_hz=c.positive(rec_t.get("scene_rate_hz", 10.0), "record.scene_rate_hz"),
-        trail_s=c.number(rec_t.get("trail_s", 20.0), "record.trail_s", low=0.0, strict=False),
+        scene_rate_hz=c.number(rec_t.get("scene_rate_hz", 10.0), "record.scene_rate_hz",
+                               low=0.0, high=1000.0),
+        trail_s=c.number(rec_t.get("trail_s", 20.0), "record.trail_s", low=0.0, strict=False,
+                         high=3600.0),
         settle_threshold=c.positive(rec_t.get("settle_threshold", 0.05),
                                     "record.settle_threshold"),
     )
@@ -531,6 +550,9 @@ def _with_warnings(cfg: Config) -> Config:
                     f"{cfg.name}: robot {rid}: k1 = {k1:g} violates Theorem 1's condition "
                     f"0 < k1 < 2*mu1/T = {limit:.4g} for this omega_d; tracking may not converge"
                 )
+    if cfg.links != LinksSpec():
+        warnings.append(f"{cfg.name}: links: delay, jitter and loss are validated but not yet "
+                        "applied by either engine; this run ignores them")
     case = cfg.assumption_case()
     if case == "neither":
         warnings.append(f"{cfg.name}: reference: v_d, omega_d satisfy neither case of "

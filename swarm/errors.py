@@ -23,3 +23,11 @@ class LogError(SwarmError, ValueError):
 
 class RunError(SwarmError, RuntimeError):
     """A run could not start or was stopped by a failure (a dead process, a timeout)."""
+
+
+class TransportError(SwarmError, RuntimeError):
+    """A zenoh session could not be opened or used (no router, port in use, ...)."""
+
+
+class TransportSettingError(SwarmError, ValueError):
+    """A zenoh setting, endpoint, key or run id is not acceptable."""

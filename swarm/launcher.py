@@ -178,8 +178,6 @@ def serve(config: Config, out: Path, *, spawn: bool, listen: str | None = None,
             summary["launch_s"] = round(outcome.launch_s, 3)  # wall clock: metadata only
             if outcome.error:
                 summary["error"] = outcome.error
-                if outcome.result is None:  # the world logs its own faults
-                    recorder.event(0, "error", outcome.error)
             recorder.close(summary)
     return outcome
 

@@ -19,7 +19,7 @@ from swarm.errors import LogError
 from swarm.geometry import wrap
 from swarm.metrics import settling_time
 
-_DAMAGE = (McapError, ValueError, EOFError, struct.error)
+_DAMAGE = (McapError, ValueError, EOFError, OSError, struct.error)
 
 
 def _open(path: str | Path):
@@ -135,21 +135,35 @@ def read_info(path: str | Path) -> LogInfo:
 def iter_json(path: str | Path, topics: list[str]):
     """Yield (topic, log_time_s, dict) for JSON topics, in file order."""
     for _, channel, message in _messages(path, topics):
-        yield channel.topic, message.log_time / 1e9, json.loads(message.data)
+        try:
+            data = json.loads(message.data)
+        except (ValueError, UnicodeDecodeError):
+            raise LogError(f"{path}: {channel.topic}: a message is not JSON") from None
+        yield channel.topic, message.log_time / 1e9, data
 
 
 def iter_protobuf(path: str | Path, topics: list[str]):
     """Yield (topic, log_time_s, decoded protobuf message) for Foxglove-schema topics."""
     factory, decoders = DecoderFactory(), {}
     for schema, channel, message in _messages(path, topics):
+        if schema is None or schema.encoding != "protobuf":
+            raise LogError(f"{path}: {channel.topic}: expected a protobuf Foxglove schema")
         if schema.id not in decoders:
             decoders[schema.id] = factory.decoder_for(channel.message_encoding, schema)
         yield channel.topic, message.log_time / 1e9, decoders[schema.id](message.data)
 
 
+def _json_or(text: str | None, default: Any) -> Any:
+    try:
+        return json.loads(text) if text is not None else default
+    except ValueError:
+        return default
+
+
 def robot_ids(info: LogInfo) -> list[int]:
-    if "run" in info.metadata and "robots" in info.metadata["run"]:
-        return json.loads(info.metadata["run"]["robots"])
+    ids = _json_or(info.metadata.get("run", {}).get("robots"), None)
+    if isinstance(ids, list) and all(isinstance(i, int) for i in ids):
+        return ids
     parts = (t.split("/") for t in info.topics if t.startswith("/robots/"))
     return sorted({int(p[2]) for p in parts if p[2].isdigit()})
 
@@ -158,8 +172,10 @@ def read_formation(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray
     """(t (K,), rms (K,), errors (K, n)) from /formation/error."""
     t, r, e = [], [], []
     for _, ts, msg in iter_json(path, ["/formation/error"]):
+        if not isinstance(msg, dict) or "rms" not in msg or "errors" not in msg:
+            raise LogError(f"{path}: /formation/error: expected {{rms, errors}}, found {msg!r}")
         t.append(ts)
-        r.append(msg["rms"])
+        r.append(np.nan if msg["rms"] is None else msg["rms"])
         e.append(msg["errors"])
     if not t:
         raise LogError(f"{path}: no /formation/error messages; is this a swarm log?")
@@ -199,9 +215,9 @@ def formation_report(path: str | Path, threshold: float | None = None) -> dict[s
     except LogError:  # a run that failed before its first tick
         t, r = np.zeros(0), np.zeros(0)
     if threshold is None:
-        cfg = json.loads(info.metadata.get("config", {}).get("json", "{}"))
+        cfg = _json_or(info.metadata.get("config", {}).get("json"), {})
         threshold = float(cfg.get("record", {}).get("settle_threshold", 0.05))
-    summary = {k: json.loads(v) for k, v in info.metadata.get("summary", {}).items()}
+    summary = {k: _json_or(v, v) for k, v in info.metadata.get("summary", {}).items()}
     return {
         "path": info.path,
         "topics": info.topics,
@@ -214,6 +230,7 @@ def formation_report(path: str | Path, threshold: float | None = None) -> dict[s
         "peak_rms": float(r.max()) if len(r) else None,
         "settle_threshold": threshold,
         "settling_time_s": settling_time(t, r, threshold) if len(r) else None,
-        "complete": bool(summary) and not summary.get("interrupted", False),
+        "complete": bool(summary) and not summary.get("interrupted", False)
+        and "error" not in summary,
         "summary": summary,
     }

@@ -121,6 +121,10 @@ class Recorder:
                "wall_clock_start": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
         self._writer.write_metadata("run", {**run, **(extra_metadata or {})})
         self.closed = False
+        self.event(0, "info", f"{engine} run of {config.name}: {self.n} robots, "
+                   f"{config.run.ticks} ticks of {config.run.dt_s:g} s, seed {config.run.seed}")
+        for warning in config.warnings:
+            self.event(0, "warning", warning)
 
     # --------------------------------------------------------------- per tick
     def tick(self, k: int, poses: np.ndarray, refs: np.ndarray, outputs,
@@ -211,6 +215,13 @@ class Recorder:
             return
         self.closed = True
         if summary is not None:
+            last = max(int(summary.get("ticks") or 0) - 1, 0)
+            if summary.get("error"):
+                self.event(last, "error", f"aborted: {summary['error']}")
+            elif summary.get("interrupted"):
+                self.event(last, "warning", "interrupted")
+            else:
+                self.event(last, "info", "run complete")
             self._writer.write_metadata("summary", {k: json.dumps(v) for k, v in summary.items()})
         self._writer.close()
 

@@ -31,6 +31,7 @@ from typing import Any
 import zenoh
 
 from swarm import messages
+from swarm.errors import TransportError, TransportSettingError
 
 _RUN_ID = re.compile(r"[A-Za-z0-9_-]{1,64}")
 
@@ -60,7 +61,7 @@ def zenoh_config(
     applied last. Raises ValueError for a bad mode, key or value.
     """
     if mode not in ("router", "peer", "client"):
-        raise ValueError(f"zenoh mode must be router, peer or client, not {mode!r}")
+        raise TransportSettingError(f"zenoh mode must be router, peer or client, not {mode!r}")
     settings: dict[str, object] = {
         "mode": mode,
         "listen/endpoints": list(listen),
@@ -79,7 +80,8 @@ def zenoh_config(
         try:
             config.insert_json5(key, json.dumps(value))
         except (zenoh.ZError, TypeError) as exc:
-            raise ValueError(f"zenoh setting {key} = {value!r} rejected: {exc}") from exc
+            raise TransportSettingError(f"zenoh setting {key} = {value!r} rejected: {exc}") \
+                from None
     return config
 
 
@@ -100,7 +102,7 @@ class Keys:
 
     def __post_init__(self) -> None:
         if not isinstance(self.run_id, str) or not _RUN_ID.fullmatch(self.run_id):
-            raise ValueError(
+            raise TransportSettingError(
                 f"run id must be 1-64 characters of [A-Za-z0-9_-], not {self.run_id!r}"
             )
 
@@ -141,7 +143,7 @@ class Keys:
 
 def _robot_id(robot: int) -> int:
     if not isinstance(robot, int) or isinstance(robot, bool) or robot < 0:
-        raise ValueError(f"robot id must be a non-negative int, not {robot!r}")
+        raise TransportSettingError(f"robot id must be a non-negative int, not {robot!r}")
     return robot
 
 
@@ -177,7 +179,7 @@ class Node:
         try:
             self._session = zenoh.open(self._config)
         except zenoh.ZError as exc:
-            raise RuntimeError(f"cannot open zenoh session: {exc}") from exc
+            raise TransportError(f"cannot open zenoh session: {exc}") from None
         return self
 
     def __enter__(self) -> Node:

@@ -57,6 +57,8 @@ class World:
         self.late_commands = 0
         self.faults: list[str] = []
         self.held: set[int] = set()  # robot indices held at rest
+        self._rejoining: set[int] = set()  # back this tick: waited for, still "held" to others
+        self._exits_seen: set[int] = set()  # robots whose process exit was handled
         self._robot_drops = [0] * self.n
         # barrier state, guarded by _lock
         self._lock = threading.Lock()
@@ -171,7 +173,10 @@ class World:
     # --------------------------------------------------------------- helpers
     def _open_barrier(self, k: int) -> None:
         with self._lock:
-            for i in self._back & self.held:
+            self._rejoining = self._back & self.held
+            for i in self._rejoining:
+                # waited for from this tick; its followers keep "held" for one more tick,
+                # since it sent no report for tick k-1
                 self.held.discard(i)
                 self._event(k, "info", f"robot {self.ids[i]} is back; waiting for it again")
             self._back.clear()
@@ -195,7 +200,7 @@ class World:
         heading, rel, rel_heading = model.sense()
         rx, ry, rh = rel.real.tolist(), rel.imag.tolist(), rel_heading.tolist()
         heading = heading.tolist()
-        held = self.held
+        held = self.held | self._rejoining
         for i, (start, end) in enumerate(self._spans):
             readings = tuple(
                 m.Reading(self._src_ids[e], rx[e], ry[e], rh[e], self._src_index[e] in held)
@@ -223,8 +228,10 @@ class World:
                     self._fault(k, i, "lost its liveliness token (process gone)", policy)
             for rid, code in sorted((exited() if exited else {}).items()):
                 i = self.index[rid]
-                if i not in self.held:
-                    self._fault(k, i, f"process exited with code {code}", policy)
+                if i not in self._exits_seen:  # an old process's code, once only
+                    self._exits_seen.add(i)
+                    if i not in self.held:
+                        self._fault(k, i, f"process exited with code {code}", policy)
             if time.monotonic() > deadline:
                 with self._lock:
                     missing = [i for i in range(self.n) if not self._got[i]]

@@ -283,8 +283,10 @@ def test_silent_robot_misses_the_barrier(tmp_path: Path) -> None:
 
 
 def test_hold_policy_keeps_a_dead_robot_at_rest(tmp_path: Path) -> None:
+    """A robot in the middle of the chain dies: it is held at rest and the robots after it
+    go on (told through the held flag) instead of waiting for its reports."""
     proc, robots, log = start_running(tmp_path, "emulator.on_timeout=hold", ticks_s=4.0)
-    victim = robots[5]
+    victim = robots[2]
     victim_id = _robot_id(victim)
     try:
         os.kill(victim, signal.SIGKILL)
@@ -294,11 +296,45 @@ def test_hold_policy_keeps_a_dead_robot_at_rest(tmp_path: Path) -> None:
     finally:
         kill_all(robots + [proc.pid])
     summary = formation_report(log)["summary"]
-    assert summary["counters"]["held_robots"] == [victim_id]
+    assert summary["counters"]["held_robots"] == [victim_id]  # and no follower of it
+    assert summary["counters"]["faults"] == 1
     assert summary["ticks"] == 400
     # once held, the robot's commands are zero
     commands = [m for _, _, m in iter_json(log, [f"/robots/{victim_id}/command"])]
     assert commands[-1] == {"v": 0.0, "omega": 0.0}
+
+
+def test_a_held_robot_started_again_by_hand_rejoins(tmp_path: Path) -> None:
+    from swarm.transport import free_tcp_port
+
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    sets = ["--set", "run.duration_s=40", "--set", "emulator.on_timeout=hold"]
+    log = tmp_path / "w.mcap"
+    world = swarm_cli("world", str(TRACKING), "--out", str(log), "--listen", endpoint,
+                      "--no-progress", *sets)
+    robots = {}
+    try:
+        wait_line(world, "world listening on")
+        start = lambda i: swarm_cli("robot", str(TRACKING), "--id", str(i),  # noqa: E731
+                                    "--connect", endpoint, *sets)
+        robots = {i: start(i) for i in range(6)}
+        wait_line(world, "running:")
+        time.sleep(0.5)
+        os.kill(robots[2].pid, signal.SIGKILL)  # robot 2 dies mid-run ...
+        finish(robots[2], timeout=5)
+        time.sleep(0.3)
+        robots[2] = start(2)  # ... and is started again by hand
+        code, out, err = finish(world, timeout=120)
+        assert code == 0, err
+        assert [finish(r)[0] for r in robots.values()] == [0] * 6
+    finally:
+        kill_all([p.pid for p in [world, *robots.values()]])
+    summary = formation_report(log)["summary"]
+    assert summary["counters"]["faults"] == 1  # robot 2's death, nothing after it
+    assert summary["counters"]["held_robots"] == []  # it rejoined
+    events = [text for _, _, text in iter_json_log(log)]
+    assert any("robot 2 is back" in e for e in events)
+    assert summary["final_rms"] < 0.05  # and the formation recovered
 
 
 def test_robots_leave_by_themselves_when_the_world_dies(tmp_path: Path) -> None:

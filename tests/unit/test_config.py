@@ -157,9 +157,18 @@ def base() -> dict[str, Any]:
     }
 
 
+LINKS_WARNING = "links: delay, jitter and loss are validated but not yet applied"
+
+
 def test_base_is_valid() -> None:
     cfg = config_from_dict(base(), "base.toml")
-    assert cfg.warnings == ()
+    assert len(cfg.warnings) == 1 and LINKS_WARNING in cfg.warnings[0]  # base sets links
+
+
+def test_links_warning_only_when_links_are_set() -> None:
+    d = base()
+    del d["links"]
+    assert config_from_dict(d, "base.toml").warnings == ()
 
 
 def problems_of(data: dict[str, Any], name: str = "base.toml") -> list[str]:
@@ -413,13 +422,14 @@ def test_gain_condition_for_cos_t(k1: float, warns: bool) -> None:
 
 def test_gain_condition_uses_per_robot_k1() -> None:
     cfg = _with_omega(1.0, COS_T, r2=2.0)
-    assert [w.split(": ")[1] for w in cfg.warnings] == ["robot 2"]
+    assert [w.split(": ")[1] for w in cfg.warnings if "Theorem 1" in w] == ["robot 2"]
 
 
 def test_gain_condition_does_not_depend_on_the_frequency() -> None:
     """mu1/T is the mean of |omega_d|; a faster cos has the same mean."""
-    assert _with_omega(1.5, {**COS_T, "c": 3.0, "d": 0.7}).warnings
-    assert not _with_omega(1.0, {**COS_T, "c": 3.0, "d": 0.7}).warnings
+    gain = lambda cfg: [w for w in cfg.warnings if "Theorem 1" in w]  # noqa: E731
+    assert gain(_with_omega(1.5, {**COS_T, "c": 3.0, "d": 0.7}))
+    assert not gain(_with_omega(1.0, {**COS_T, "c": 3.0, "d": 0.7}))
 
 
 def test_no_gain_warning_without_a_persistently_exciting_omega() -> None:

@@ -96,7 +96,10 @@ def test_counts_and_simulated_time_stamps(run):
         assert all(m.publish_time == m.log_time for _, m, _ in topics[topic])
     scene = sorted(m.log_time for _, m, _ in topics["/scene"])
     assert scene == [k * DT_NS for k in range(0, TICKS, SCENE_EVERY)]
-    assert sorted(m.log_time for _, m, _ in topics["/log"]) == [0, (TICKS - 1) * DT_NS]
+    # the recorder's own start and end events, and the two the fixture adds
+    log = sorted((m.log_time, d.message) for _, m, d in topics["/log"])
+    assert [t for t, _ in log] == [0, 0, (TICKS - 1) * DT_NS, (TICKS - 1) * DT_NS]
+    assert {"start", "end", "run complete"} <= {text for _, text in log}
     # header stamps agree with the log time
     for _, m, pose in topics["/robots/poses"][:5]:
         assert pose.timestamp.seconds * 10**9 + pose.timestamp.nanos == m.log_time

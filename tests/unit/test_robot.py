@@ -141,3 +141,20 @@ def test_outputs_are_plain_floats():
     robot.offer(sensor(0, 1, [0]))
     out = robot.step()
     assert all(type(x) is float for x in out[2:13]) and not math.isnan(out.rho)
+
+
+def test_a_robot_the_world_moved_past_rejoins_instead_of_waiting_for_ever():
+    """Held by the world (say it was too slow), the robot sees tick k+1 before it could
+    finish tick k: it drops tick k and restarts from k+1 as on a first tick."""
+    robot = RobotLogic(config(), 2)
+    robot.offer(sensor(0, 2, [0, 1]))
+    robot.step()
+    robot.offer(sensor(1, 2, [0, 1]))
+    robot.offer(report(0, 0))  # robot 1's tick-0 report never comes
+    assert not robot.ready()
+    for k in range(2, 2000):  # the world goes on without us
+        robot.offer(sensor(k, 2, [0, 1]))
+    assert robot.ready() and robot.next_tick == 1999
+    assert robot.step().tick == 1999
+    assert not robot._sensors and len(robot._reports) <= 2  # nothing piles up
+    assert robot.dropped == 1998
