@@ -26,6 +26,8 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 LAWS = ("unified", "regulation", "tracking")
+Z_SOURCES = ("neighbors", "reference")
+HEADING_ERRORS = ("wrapped", "continuous")
 PI = math.pi
 TWO_PI = 2.0 * math.pi
 
@@ -164,9 +166,8 @@ def gains_for(config, robot_id: int) -> Gains:
     """The gains of robot ``robot_id`` from a Config (per-robot overrides applied)."""
     ctl = config.controller
     robot = next(r for r in config.robots if r.id == robot_id)
-    pick = lambda name: getattr(robot, name) if getattr(robot, name) is not None \
-        else getattr(ctl, name)  # noqa: E731
-    return Gains(k1=pick("k1"), k2=pick("k2"), lambda2=pick("lambda2"), law=ctl.law,
+    return Gains(k1=config.gain(robot, "k1"), k2=config.gain(robot, "k2"),
+                 lambda2=config.gain(robot, "lambda2"), law=ctl.law,
                  z_source=ctl.z_source, z_gain=ctl.z_gain, rho_eps=ctl.rho_eps,
                  heading_error=ctl.heading_error, dt_s=config.run.dt_s)
 

@@ -17,13 +17,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from agents.controller import HEADING_ERRORS, LAWS, Z_SOURCES
 from swarm.errors import ConfigError
 from swarm.reference import KINDS, Constant, Signal, assumption_case, mean_abs_rate
 from swarm.topology import REFERENCE, InEdge, bfs_depths
 
-LAWS = ("unified", "regulation", "tracking")
-Z_SOURCES = ("neighbors", "reference")
-HEADING_ERRORS = ("wrapped", "continuous")
 TIMEOUT_POLICIES = ("abort", "hold")
 MAX_ROBOT_ID = 2**15 - 1  # robot ids travel as int16
 MIN_DT_S = 1e-6  # log times are integer nanoseconds
@@ -162,10 +160,14 @@ class Config:
         pairs = [(index[e.source], index[e.target]) for e in self.edges]
         return bfs_depths(len(self.robots), self.leader_index, pairs)
 
+    def gain(self, robot: RobotSpec, name: str) -> float:
+        """Gain ``name`` (k1, k2, lambda2) of one robot: its override, else the default."""
+        own = getattr(robot, name)
+        return own if own is not None else getattr(self.controller, name)
+
     def gains(self, name: str) -> list[float]:
-        """Per-robot value of gain ``name`` (k1, k2, lambda2), overrides applied."""
-        default = getattr(self.controller, name)
-        return [getattr(r, name) if getattr(r, name) is not None else default for r in self.robots]
+        """Per-robot value of gain ``name``, in robot order."""
+        return [self.gain(r, name) for r in self.robots]
 
     def assumption_case(self) -> str:
         return assumption_case(self.reference.v_d, self.reference.omega_d)
