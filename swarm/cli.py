@@ -86,7 +86,6 @@ def validate(config: ConfigArg, set_: SetOpt = None) -> None:
     """Check a config and print what it describes; exit 2 on any error."""
     cfg = _load(config, set_)
     depths = cfg.depths()
-    rate = None
     from swarm.reference import mean_abs_rate
 
     rate = mean_abs_rate(cfg.reference.omega_d)

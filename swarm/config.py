@@ -552,6 +552,10 @@ def _with_warnings(cfg: Config) -> Config:
                     f"{cfg.name}: robot {rid}: k1 = {k1:g} violates Theorem 1's condition "
                     f"0 < k1 < 2*mu1/T = {limit:.4g} for this omega_d; tracking may not converge"
                 )
+    ticks = cfg.run.duration_s / cfg.run.dt_s
+    if abs(ticks - round(ticks)) > 1e-6 * max(1.0, ticks):
+        warnings.append(f"{cfg.name}: run.duration_s: {cfg.run.duration_s:g} s is not a whole "
+                        f"number of run.dt_s; the run has {cfg.run.ticks} ticks")
     if cfg.links != LinksSpec():
         warnings.append(f"{cfg.name}: links: delay, jitter and loss are validated but not yet "
                         "applied by either engine; this run ignores them")

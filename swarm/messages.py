@@ -152,13 +152,15 @@ def encode(msg: Message) -> bytes:
             return head + body
         if isinstance(msg, Control):
             return _HEADER.pack(VERSION, KIND_CONTROL, msg.tick, WORLD) + _CONTROL.pack(msg.code)
-    except struct.error as exc:
+    except (struct.error, AttributeError, TypeError) as exc:
         raise MessageError(f"cannot encode {msg!r}: {exc}") from exc
     raise MessageError(f"not a message: {type(msg).__name__}")
 
 
 def decode(data: bytes) -> Message:
     """Decode bytes produced by :func:`encode`; raise MessageError for anything else."""
+    if not isinstance(data, (bytes, bytearray, memoryview)):
+        raise MessageError(f"not bytes: {type(data).__name__}")
     if len(data) < _HEADER.size:
         raise MessageError(f"short message: {len(data)} bytes")
     version, kind, tick, sender = _HEADER.unpack_from(data)

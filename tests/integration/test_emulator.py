@@ -169,7 +169,7 @@ def _messages(path: Path) -> list[tuple[str, int, bytes]]:
                 for _, c, m in make_reader(f).iter_messages(log_time_order=False)]
 
 
-def test_two_runs_with_the_same_seed_give_identical_messages(tmp_path: Path) -> None:
+def test_two_runs_of_one_config_give_identical_messages(tmp_path: Path) -> None:
     cfg = load_config(TRACKING, ["run.duration_s=2"])
     for name in ("a.mcap", "b.mcap"):
         assert serve(cfg, tmp_path / name, spawn=True).exit_code == 0

@@ -129,3 +129,10 @@ def test_out_of_range_fields_do_not_encode(msg: m.Message) -> None:
 def test_message_error_is_a_value_error() -> None:
     assert issubclass(m.MessageError, ValueError)
     assert issubclass(m.WrongVersion, m.MessageError)
+
+
+def test_odd_inputs_raise_message_error() -> None:
+    with pytest.raises(m.MessageError):
+        m.encode(m.Sensor(0, 0, 0.0, 0.0, 0.0, ((1, 2.0, 3.0, 4.0, False),)))  # not Readings
+    with pytest.raises(m.MessageError):
+        m.decode("not bytes at all")  # type: ignore[arg-type]
