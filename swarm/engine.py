@@ -26,6 +26,7 @@ class RunResult:
     """What a run leaves behind besides its log. Times in simulated seconds."""
 
     t: np.ndarray  # (K,) t_k
+    dt_s: float
     rms: np.ndarray  # (K,) formation RMS at t_k
     final_poses: np.ndarray  # (n, 3) after the last step
     threshold: float
@@ -38,8 +39,7 @@ class RunResult:
         ticks = len(self.t)
         return {
             "ticks": ticks,
-            "simulated_s": round(float(ticks and self.t[-1] + (self.t[1] - self.t[0]
-                                                               if ticks > 1 else 0.0)), 9),
+            "simulated_s": round(ticks * self.dt_s, 9),
             "final_rms": float(self.rms[-1]) if ticks else None,
             "peak_rms": float(self.rms.max()) if ticks else None,
             "settle_threshold": self.threshold,
@@ -96,6 +96,7 @@ def simulate(config: Config, recorder: Recorder | None = None, *, keep_poses: bo
             progress(k, ticks)
     else:
         k = ticks
-    return RunResult(t=t[:k], rms=rms_series[:k], final_poses=world.poses[:n].copy(),
+    return RunResult(t=t[:k], dt_s=config.run.dt_s, rms=rms_series[:k],
+                     final_poses=world.poses[:n].copy(),
                      threshold=config.record.settle_threshold,
                      poses=None if poses is None else poses[:k], interrupted=interrupted)

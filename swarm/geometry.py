@@ -1,4 +1,5 @@
-"""Angles and small planar helpers shared by the world and the controllers (pure numpy)."""
+"""Angles and small planar helpers of the world side, on numpy arrays (the controller has
+its own scalar wrap and sinc in plain math, so robot processes never load numpy)."""
 
 import numpy as np
 

@@ -135,7 +135,6 @@ class Recorder:
         errors: (n,)."""
         ns = k * self._dt_ns
         stamp = _stamp(ns)
-        p = poses.tolist()
         xs, ys = poses[:, 0].tolist(), poses[:, 1].tolist()
         qz, qw = np.sin(0.5 * poses[:, 2]).tolist(), np.cos(0.5 * poses[:, 2]).tolist()
         where = [fm.Vector3(x=x, y=y, z=0.0) for x, y in zip(xs, ys, strict=True)]
@@ -162,12 +161,13 @@ class Recorder:
         if k % self._scene_every == 0:
             for trail, x, y in zip(self._trails, xs, ys, strict=True):
                 trail.append(fm.Point3(x=x, y=y, z=0.0))
-            self._scene.log(self._scene_update(stamp, p, refs), log_time=ns)
+            self._scene.log(self._scene_update(stamp, xs, ys, robot_poses, refs), log_time=ns)
 
-    def _scene_update(self, stamp, p, refs) -> fm.SceneUpdate:
+    def _scene_update(self, stamp, xs, ys, robot_poses, refs) -> fm.SceneUpdate:
+        """Robots and the virtual leader (poses as in /tf), reference points, trails, edges."""
         entities = []
         for r, rid in enumerate(self.ids + ["reference"]):
-            x, y, th = p[r]
+            x, y = xs[r], ys[r]
             is_ref = rid == "reference"
             rgb = (0.6, 0.6, 0.6) if is_ref else _PALETTE[r % len(_PALETTE)]
             color = _color(rgb)
@@ -178,7 +178,7 @@ class Recorder:
             entities.append(fm.SceneEntity(
                 timestamp=stamp, spheres=spheres, frame_id="world",
                 id="reference" if is_ref else f"robot/{rid}",
-                arrows=[fm.ArrowPrimitive(pose=_pose(x, y, th), shaft_length=0.35,
+                arrows=[fm.ArrowPrimitive(pose=robot_poses[r], shaft_length=0.35,
                                           shaft_diameter=0.08, head_length=0.2,
                                           head_diameter=0.22, color=color)],
                 texts=[fm.TextPrimitive(pose=_pose(x, y + 0.45, 0.0), billboard=True,
@@ -188,10 +188,9 @@ class Recorder:
                                         points=list(self._trails[r]),
                                         color=_color(rgb, 0.5))],
             ))
-        edge_points = []
+        edge_points = []  # each trail's newest point is where the robot is now
         for s, d in self._edge_pairs:
-            edge_points += [fm.Point3(x=p[s][0], y=p[s][1], z=0.0),
-                            fm.Point3(x=p[d][0], y=p[d][1], z=0.0)]
+            edge_points += [self._trails[s][-1], self._trails[d][-1]]
         entities.append(fm.SceneEntity(
             timestamp=stamp, frame_id="world", id="graph/edges",
             lines=[fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineList, thickness=0.02,

@@ -147,7 +147,8 @@ class World:
             if pending is not None:
                 self._record(*pending)
             self.stop_robots(k)
-        result = RunResult(t=t[:k], rms=rms_series[:k], final_poses=model.poses[: self.n].copy(),
+        result = RunResult(t=t[:k], dt_s=self.config.run.dt_s, rms=rms_series[:k],
+                           final_poses=model.poses[: self.n].copy(),
                            threshold=self.config.record.settle_threshold,
                            interrupted=interrupted, counters=self.summary_counters(),
                            error=error)
