@@ -132,12 +132,9 @@ def run_robot(config: Config, robot_id: int, connect: list[str], run_id: str,
         elif world_seen.is_set():
             inbox.put(WORLD_GONE)
 
-    emu = config.emulator
     overrides = {"transport/unicast/open_timeout": int(connect_timeout_s * 1000),
-                 **peer_settings(emu.robot_mode), **emu.zenoh}
-    listen = [emu.robot_listen] if emu.robot_mode == "peer" else []
-    with Node(zenoh_config(emu.robot_mode, connect=connect, listen=listen,
-                           overrides=overrides)) as node:
+                 **config.emulator.zenoh}
+    with Node(zenoh_config("client", connect=connect, overrides=overrides)) as node:
         from_world = decoding(inbox.put, counters, senders={m.WORLD}, kinds=(m.Sensor, m.Control))
         node.subscribe(keys.sensor(robot_id), from_world)
         node.subscribe(keys.control(), from_world)
@@ -161,12 +158,6 @@ def run_robot(config: Config, robot_id: int, connect: list[str], run_id: str,
             logic.offer(msg)
             while logic.ready():
                 publisher.put(m.encode(logic.step(transport_dropped=counters.dropped)))
-
-
-def peer_settings(robot_mode: str) -> dict[str, object]:
-    """Peer robots mesh directly: they find each other by gossip through the world's
-    router (which does not forward between peers), so gossip must be on everywhere."""
-    return {"scouting/gossip/enabled": True} if robot_mode == "peer" else {}
 
 
 def load_any(path: str | Path, sets: list[str] | None = None) -> Config:

@@ -23,7 +23,6 @@ from swarm.reference import KINDS, Constant, Signal, assumption_case, mean_abs_r
 from swarm.topology import REFERENCE, InEdge, bfs_depths
 
 TIMEOUT_POLICIES = ("abort", "hold")
-ROBOT_MODES = ("client", "peer")
 MAX_ROBOT_ID = 2**15 - 1  # robot ids travel as int16
 MIN_DT_S = 1e-6  # log times are integer nanoseconds
 MAX_TICKS = 1e9
@@ -111,8 +110,6 @@ class RecordSpec:
 class EmulatorSpec:
     barrier_timeout_s: float = 5.0  # wall seconds a robot may miss the barrier
     on_timeout: str = "abort"  # abort | hold
-    robot_mode: str = "client"  # client: star through the world's router; peer: a mesh
-    robot_listen: str = "tcp/127.0.0.1:0"  # where a peer robot listens (0: any free port)
     zenoh: dict[str, Any] = field(default_factory=dict)  # raw zenoh json5 settings
 
 
@@ -253,13 +250,6 @@ class _Checker:
             hint = difflib.get_close_matches(str(value), options, n=1)
             tip = f"; did you mean '{hint[0]}'?" if hint else ""
             self.err(where, f"found {_show(value)}, expected one of {', '.join(options)}{tip}")
-            return None
-        return value
-
-    def endpoint(self, value: Any, where: str) -> str | None:
-        if not isinstance(value, str) or "/" not in value:
-            self.err(where, f"found {_show(value)}, expected a zenoh endpoint like "
-                     "'tcp/127.0.0.1:0'")
             return None
         return value
 
@@ -489,8 +479,7 @@ def _build(data: dict[str, Any], name: str) -> Config:
                                     "record.settle_threshold"),
     )
     emu_t = c.table(top.get("emulator", {}), "emulator",
-                    {"barrier_timeout_s": 5.0, "on_timeout": "abort", "robot_mode": "client",
-                     "robot_listen": "tcp/127.0.0.1:0", "zenoh": {}}) or {}
+                    {"barrier_timeout_s": 5.0, "on_timeout": "abort", "zenoh": {}}) or {}
     zenoh_t = emu_t.get("zenoh", {})
     if not isinstance(zenoh_t, dict):
         c.err("emulator.zenoh", f"found {_show(zenoh_t)}, expected a table of zenoh settings")
@@ -500,10 +489,6 @@ def _build(data: dict[str, Any], name: str) -> Config:
                                      "emulator.barrier_timeout_s"),
         on_timeout=c.choice(emu_t.get("on_timeout", "abort"), "emulator.on_timeout",
                             TIMEOUT_POLICIES),
-        robot_mode=c.choice(emu_t.get("robot_mode", "client"), "emulator.robot_mode",
-                            ROBOT_MODES),
-        robot_listen=c.endpoint(emu_t.get("robot_listen", "tcp/127.0.0.1:0"),
-                                "emulator.robot_listen"),
         zenoh=dict(zenoh_t),
     )
 

@@ -20,7 +20,6 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from agents.robot import peer_settings
 from swarm.config import Config
 from swarm.engine import RunResult
 from swarm.errors import RunError
@@ -123,8 +122,8 @@ def serve(config: Config, out: Path, *, spawn: bool, listen: str | None = None,
     outcome = Outcome(None, EXIT_FAILED)
     with tempfile.TemporaryDirectory(prefix="swarm-run-") as tmp, StopFlag() as stop:
         try:
-            overrides = {**peer_settings(config.emulator.robot_mode), **config.emulator.zenoh}
-            with Node(zenoh_config("router", listen=[endpoint], overrides=overrides)) as node:
+            with Node(zenoh_config("router", listen=[endpoint],
+                                   overrides=config.emulator.zenoh)) as node:
                 world = World(config, node, keys, recorder)
                 node.declare_alive(keys.world_alive())
                 if spawn:

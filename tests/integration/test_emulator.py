@@ -154,15 +154,6 @@ def test_run_equals_simulate_on_shipped_configs(tmp_path: Path, path: Path) -> N
     assert counters["commands_dropped"] == counters["commands_late"] == 0
 
 
-def test_peer_mode_robots_give_the_same_run(tmp_path: Path) -> None:
-    """emulator.robot_mode = peer: robots mesh directly (gossip) instead of the star."""
-    cfg = load_config(TRACKING, ["run.duration_s=2", "emulator.robot_mode=peer"])
-    outcome = serve(cfg, tmp_path / "run.mcap", spawn=True)
-    assert outcome.exit_code == 0, outcome.error
-    assert_same_trajectories(tmp_path / "run.mcap", simulate_log(cfg, tmp_path / "sim.mcap"),
-                             cfg.ids)
-
-
 def test_run_equals_simulate_on_random_20_robot_tree(tmp_path: Path) -> None:
     cfg = config_from_dict(random_tree(20, seed=7, duration_s=5.0), "tree20")
     assert max(cfg.depths()) >= 3  # a real tree, not a star
