@@ -116,19 +116,32 @@ class RobotController:
         self.z = 1.0
         self.theta_err: float | None = None  # last theta~, for heading_error = continuous
 
-    def step(self, heading: float, readings, reports) -> Output:
+    def step(self, heading: float, readings, reports, live=None) -> Output:
         """One tick; advances phi and z.
 
         heading: own compass heading, rad. readings: per in-edge (rel_x, rel_y,
         rel_heading) with rel_x, rel_y the neighbour's position in the BODY frame (m)
         and rel_heading = wrap(theta_j - theta_i). reports: per in-edge what the
-        neighbour reported, (v, omega, ref_v, ref_omega).
+        neighbour reported, (v, omega, ref_v, ref_omega). live: per in-edge whether the
+        neighbour is heard (None: all are); lost ones are left out and the weights of the
+        rest renormalised; with none heard the robot stops (v = omega = 0) and keeps
+        its state.
         """
         g = self.gains
+        edges = self._edges
+        if live is not None and not all(live):
+            kept = [e for e, ok in zip(edges, live, strict=True) if ok]
+            if not kept:
+                nan = math.nan
+                return Output(0.0, 0.0, 0.0, 0.0, nan, nan, nan, nan, self.z, nan, nan)
+            total = math.fsum(w for w, _ in kept)
+            edges = [(w / total if ok else 0.0, d) for (w, d), ok in zip(edges, live)]
         rot = complex(math.cos(heading), math.sin(heading))
         pos = head = vel = ref = 0j
-        for (w, d), (rx, ry, rh), (v, om, rv, rom) in zip(self._edges, readings, reports,
+        for (w, d), (rx, ry, rh), (v, om, rv, rom) in zip(edges, readings, reports,
                                                           strict=True):
+            if w == 0.0:
+                continue  # a lost neighbour: its (stale) numbers may be anything
             pos += w * (rot * complex(rx, ry) + d)  # (p_j + d_ij) - p_i, world-aligned axes
             head += w * complex(math.cos(rh), math.sin(rh))  # circular mean of headings
             vel += w * complex(v, om)  # (7)

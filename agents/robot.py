@@ -25,6 +25,7 @@ from agents.controller import controller_for
 from swarm import messages as m
 from swarm.config import Config, config_from_dict, load_config
 from swarm.errors import ConfigError
+from swarm.links import RobotLinks, compose
 
 EXIT_OK, EXIT_WORLD_GONE, EXIT_ERROR = 0, 3, 1
 WORLD_GONE = object()  # inbox sentinel: the world's liveliness token vanished
@@ -48,8 +49,11 @@ class RobotLogic:
         self.sources = [e.source for e in config.in_edges(robot_id)]
         self.in_neighbors = {s for s in self.sources if s != m.REFERENCE}
         self.controller = controller_for(config, robot_id)
+        # None: undelayed lockstep (the fast path); else the impaired in-edges
+        self.links = None if config.links.identity else RobotLinks(config, robot_id)
         self.next_tick: int | None = None  # set by the first sensor message
         self._first = True
+        self._start = 0  # first tick of this (re)join: reports before it never come
         self._sensors: dict[int, m.Sensor] = {}
         self._reports: dict[tuple[int, int], m.Report] = {}
         self.dropped = 0
@@ -66,15 +70,22 @@ class RobotLogic:
             elif msg.tick > self.next_tick and self.next_tick in self._sensors:
                 # the world has moved past a tick we could not finish (it holds us at
                 # rest): drop what is left of it and rejoin at this tick
-                self.dropped += len([t for t in self._sensors if t < msg.tick])
+                self.dropped += len([t for t in self._sensors
+                                     if self.next_tick <= t < msg.tick])
                 self._sensors = {}
                 self._reports = {key: r for key, r in self._reports.items()
                                  if key[1] >= msg.tick - 1}
-                self.next_tick, self._first = msg.tick, True
+                self.next_tick, self._first, self._start = msg.tick, True, msg.tick
             self._sensors[msg.tick] = msg
         elif isinstance(msg, m.Report):
-            if msg.sender not in self.in_neighbors or (
-                    self.next_tick is not None and msg.tick < self.next_tick - 1):
+            if msg.sender not in self.in_neighbors:
+                self.dropped += 1
+                return
+            if self.links is not None:  # keep what a pending or held view may use
+                oldest = self.links.oldest_needed()
+                if oldest is not None and msg.tick < oldest - 1:
+                    return  # no view will use it (its link lost it): not a misfit
+            elif self.next_tick is not None and msg.tick < self.next_tick - 1:
                 self.dropped += 1
                 return
             self._reports[(msg.sender, msg.tick)] = msg
@@ -86,10 +97,43 @@ class RobotLogic:
         k = self.next_tick
         if k is None or k not in self._sensors:
             return False
+        if self.links is not None:  # wait only for the reports of the views in use
+            return all(v is None or self._has_report(e, v)
+                       for e, v in enumerate(self.links.advance(k)))
         if self._first:  # tick 0, or a robot (re)joining: neighbours start unknown (at rest)
             return True
         return all(r.held or (r.source, k - 1) in self._reports
                    for r in self._sensors[k].neighbors if r.source != m.REFERENCE)
+
+    def _has_report(self, e: int, v: int) -> bool:
+        sensor = self._sensors.get(v)
+        if sensor is None or v <= self._start:
+            return True  # gone (a rejoin dropped it) or from before this start: at rest
+        r = sensor.neighbors[e]
+        return r.source == m.REFERENCE or r.held or (r.source, v - 1) in self._reports
+
+    def _view(self, e: int, v: int):
+        """In-edge e's data of tick v for links.compose, None if it is gone."""
+        sensor = self._sensors.get(v)
+        if sensor is None:
+            return None
+        r = sensor.neighbors[e]
+        if r.source == m.REFERENCE:
+            row = (sensor.v_d, sensor.omega_d, sensor.v_d, sensor.omega_d)
+        else:
+            b = None if r.held else self._reports.get((r.source, v - 1))
+            row = (0.0, 0.0, 0.0, 0.0) if b is None else (b.v, b.omega, b.ref_v, b.ref_omega)
+        return (r.rel_x, r.rel_y, r.rel_heading), sensor.heading, row
+
+    def _step_impaired(self, k: int) -> m.Report:
+        sensor = self._sensors[k]
+        readings, rows, live = compose(self.links.advance(k), sensor.heading, self._view)
+        out = self.controller.step(sensor.heading, readings, rows, live)
+        oldest = self.links.oldest_needed()
+        oldest = k if oldest is None else min(oldest, k)
+        self._sensors = {t: s for t, s in self._sensors.items() if t >= oldest}
+        self._reports = {key: r for key, r in self._reports.items() if key[1] >= oldest - 1}
+        return m.Report(k, self.id, *out, self.dropped, links=self.links.states())
 
     def step(self, transport_dropped: int = 0) -> m.Report:
         """Compute the next tick (call only when :meth:`ready`).
@@ -97,6 +141,10 @@ class RobotLogic:
         ``transport_dropped``: payloads the transport dropped before decoding, added to
         this robot's own count in the Report it returns."""
         k = self.next_tick
+        if self.links is not None:
+            report = self._step_impaired(k)
+            self.next_tick, self._first = k + 1, False
+            return report._replace(dropped=self.dropped + transport_dropped)
         sensor = self._sensors.pop(k)
         rows = []
         for r in sensor.neighbors:

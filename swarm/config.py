@@ -19,6 +19,7 @@ from typing import Any
 
 from agents.controller import HEADING_ERRORS, LAWS, Z_SOURCES
 from swarm.errors import ConfigError
+from swarm.links import JITTER_DISTS, PROFILE_KEYS, LinkProfile
 from swarm.reference import KINDS, Constant, Signal, assumption_case, mean_abs_rate
 from swarm.topology import REFERENCE, InEdge, bfs_depths
 
@@ -80,23 +81,31 @@ class ControllerSpec:
 
 
 @dataclass(frozen=True)
-class LinkSpec:
-    delay_ms: float = 0.0
-    jitter_ms: float = 0.0
-    loss: float = 0.0
-
-
-@dataclass(frozen=True)
 class LinkOverride:
-    source: int
+    source: int  # REFERENCE (-1): the leader's link to the virtual reference
     target: int
-    link: LinkSpec
+    link: LinkProfile
 
 
 @dataclass(frozen=True)
 class LinksSpec:
-    default: LinkSpec = LinkSpec()
+    default: LinkProfile = LinkProfile()  # every edge and the reference link
     overrides: tuple[LinkOverride, ...] = ()
+    command: LinkProfile = LinkProfile()  # every robot's command channel to the world
+    stale_after_s: float = 1.0  # a neighbour with no view this old counts as lost
+
+    def profile(self, source: int, target: int) -> LinkProfile:
+        """The profile of edge source -> target (source REFERENCE: the reference link)."""
+        for o in self.overrides:
+            if (o.source, o.target) == (source, target):
+                return o.link
+        return self.default
+
+    @property
+    def identity(self) -> bool:
+        """True when no channel impairs anything (the undelayed lockstep)."""
+        return (self.default.identity and self.command.identity
+                and all(o.link.identity for o in self.overrides))
 
 
 @dataclass(frozen=True)
@@ -465,7 +474,8 @@ def _build(data: dict[str, Any], name: str) -> Config:
                       "reference.omega_d")
 
     # [links]
-    links = _links(c, top.get("links", {}), pairs, id_range)
+    reference_pair = {(REFERENCE, leader): -1} if leader is not None else {}
+    links = _links(c, top.get("links", {}), {**pairs, **reference_pair}, id_range)
 
     # [record], [emulator]
     rec_t = c.table(top.get("record", {}), "record",
@@ -507,37 +517,59 @@ def _build(data: dict[str, Any], name: str) -> Config:
 
 
 def _links(c: _Checker, value: Any, pairs: dict, id_range: str) -> LinksSpec:
-    t = c.table(value, "links", {"delay_ms": 0.0, "jitter_ms": 0.0, "loss": 0.0,
-                                 "overrides": []})
+    base = LinkProfile()
+    t = c.table(value, "links", {**{k: getattr(base, k) for k in PROFILE_KEYS},
+                                 "stale_after_s": 1.0, "command": {}, "overrides": []})
     if t is None:
         return LinksSpec()
 
-    def spec(tab: dict, where: str, base: LinkSpec) -> LinkSpec:
-        return LinkSpec(
-            delay_ms=c.number(tab.get("delay_ms", base.delay_ms), _join(where, "delay_ms"),
-                              low=0.0, strict=False),
-            jitter_ms=c.number(tab.get("jitter_ms", base.jitter_ms), _join(where, "jitter_ms"),
-                               low=0.0, strict=False),
-            loss=c.number(tab.get("loss", base.loss), _join(where, "loss"), low=0.0,
-                          strict=False, high=1.0),
-        )
+    def spec(tab: dict, where: str, under: LinkProfile) -> LinkProfile:
+        got = {k: tab.get(k, getattr(under, k)) for k in PROFILE_KEYS}
+        out = {}
+        for k, v in got.items():
+            at = _join(where, k)
+            if k == "jitter_dist":
+                out[k] = c.choice(v, at, JITTER_DISTS)
+            elif k in ("delay_ms", "jitter_ms"):
+                out[k] = c.number(v, at, low=0.0, strict=False)
+            else:  # a probability
+                out[k] = c.number(v, at, low=0.0, strict=False, high=1.0)
+        if None in out.values():
+            return under
+        return LinkProfile(**out)
 
-    default = spec(t, "links", LinkSpec())
+    default = spec(t, "links", base)
+    command_t = c.table(t["command"], "links.command", {k: None for k in PROFILE_KEYS})
+    command = spec({k: v for k, v in (command_t or {}).items() if v is not None},
+                   "links.command", base)
+    stale = c.positive(t["stale_after_s"], "links.stale_after_s") or 1.0
     overrides = []
     for k, o in enumerate(c.array(t["overrides"], "links.overrides")):
         where = f"links.overrides[{k}]"
-        ot = c.table(o, where, {"from": REQUIRED, "to": REQUIRED, "delay_ms": None,
-                                "jitter_ms": None, "loss": None})
+        ot = c.table(o, where, {"from": REQUIRED, "to": REQUIRED,
+                                **{key: None for key in PROFILE_KEYS}})
         if ot is None:
             continue
-        src = c.number(ot["from"], f"{where}.from", integer=True)
+        if ot["from"] == "reference":
+            src = REFERENCE
+        elif isinstance(ot["from"], str):
+            c.err(f"{where}.from", f"found {_show(ot['from'])}, expected a robot id or "
+                  "\"reference\" (the leader's link to the virtual reference)")
+            continue
+        else:
+            src = c.number(ot["from"], f"{where}.from", integer=True)
         dst = c.number(ot["to"], f"{where}.to", integer=True)
         if src is not None and dst is not None and (src, dst) not in pairs:
-            c.err(where, f"no edge {src} -> {dst} to override (robots are {id_range})")
+            if src == REFERENCE:
+                c.err(f"{where}.to", f"found {dst}, expected the leader: the reference link "
+                      "goes to the leader only")
+            else:
+                c.err(where, f"no edge {src} -> {dst} to override (robots are {id_range})")
             continue
         given = {key: v for key, v in ot.items() if v is not None and key not in ("from", "to")}
         overrides.append(LinkOverride(source=src, target=dst, link=spec(given, where, default)))
-    return LinksSpec(default=default, overrides=tuple(overrides))
+    return LinksSpec(default=default, overrides=tuple(overrides), command=command,
+                     stale_after_s=stale)
 
 
 def _with_warnings(cfg: Config) -> Config:
@@ -556,9 +588,6 @@ def _with_warnings(cfg: Config) -> Config:
     if abs(ticks - round(ticks)) > 1e-6 * max(1.0, ticks):
         warnings.append(f"{cfg.name}: run.duration_s: {cfg.run.duration_s:g} s is not a whole "
                         f"number of run.dt_s; the run has {cfg.run.ticks} ticks")
-    if cfg.links != LinksSpec():
-        warnings.append(f"{cfg.name}: links: delay, jitter and loss are validated but not yet "
-                        "applied by either engine; this run ignores them")
     case = cfg.assumption_case()
     if case == "neither":
         warnings.append(f"{cfg.name}: reference: v_d, omega_d satisfy neither case of "

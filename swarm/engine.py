@@ -16,6 +16,7 @@ import numpy as np
 
 from agents.controller import controller_for
 from swarm.config import Config
+from swarm.links import CommandLinks, LinkEvents, RobotLinks, channel_totals, compose
 from swarm.metrics import rms, settling_time
 from swarm.recorder import Recorder
 from swarm.world_model import WorldModel
@@ -63,6 +64,7 @@ def simulate(config: Config, recorder: Recorder | None = None, *, keep_poses: bo
     n = world.n
     robots = [(controller_for(config, rid), s, e, world.src[s:e].tolist())
               for rid, (s, e) in zip(config.ids, world.spans, strict=True)]
+    links = None if config.links.identity else ImpairedLinks(config, robots, recorder)
     ticks = config.run.ticks
     # each robot's last report (v, omega, ref_v, ref_omega); row n: the virtual reference
     board = [(0.0, 0.0, 0.0, 0.0)] * (n + 1)
@@ -81,16 +83,24 @@ def simulate(config: Config, recorder: Recorder | None = None, *, keep_poses: bo
         heading = heading.tolist()
         readings = list(zip(rel_pos.real.tolist(), rel_pos.imag.tolist(),
                             rel_heading.tolist(), strict=True))
-        outs = [ctl.step(heading[i], readings[s:e], [board[j] for j in src])
-                for i, (ctl, s, e, src) in enumerate(robots)]
+        if links is None:
+            outs = [ctl.step(heading[i], readings[s:e], [board[j] for j in src])
+                    for i, (ctl, s, e, src) in enumerate(robots)]
+        else:
+            outs = links.step(k, heading, readings, board)
         refs = world.references()
         errors = world.formation_errors(refs)
         rms_series[k] = rms(errors)
         if poses is not None:
             poses[k] = world.poses[:n]
+        applied = None if links is None else links.commands(k, outs)
         if recorder is not None:
-            recorder.tick(k, world.poses, refs, outs, errors, rms_series[k])
-        world.advance([o.v for o in outs], [o.omega for o in outs])
+            recorder.tick(k, world.poses, refs, outs, errors, rms_series[k], applied,
+                          None if links is None else links.states)
+        if applied is None:
+            world.advance([o.v for o in outs], [o.omega for o in outs])
+        else:
+            world.advance([a[0] for a in applied], [a[1] for a in applied])
         board[:n] = [o[:4] for o in outs]
         if progress is not None and k % 100 == 0:
             progress(k, ticks)
@@ -99,4 +109,60 @@ def simulate(config: Config, recorder: Recorder | None = None, *, keep_poses: bo
     return RunResult(t=t[:k], dt_s=config.run.dt_s, rms=rms_series[:k],
                      final_poses=world.poses[:n].copy(),
                      threshold=config.record.settle_threshold,
-                     poses=None if poses is None else poses[:k], interrupted=interrupted)
+                     poses=None if poses is None else poses[:k], interrupted=interrupted,
+                     counters={} if links is None else links.totals())
+
+
+class ImpairedLinks:
+    """The engine's side of the link model (swarm.links), used when a link impairs
+    anything: each robot picks its views with the same RobotLinks a robot process uses,
+    from a short history of readings and reports, and the world applies commands
+    through CommandLinks. Link events go to the recorder as they happen."""
+
+    def __init__(self, config: Config, robots, recorder: Recorder | None):
+        self.robots = robots
+        self.ids = config.ids
+        self.receivers = [RobotLinks(config, rid) for rid in config.ids]
+        self.command = CommandLinks(config)
+        self.events = LinkEvents(config)
+        self.recorder = recorder
+        self.states: list[tuple] = []
+        self._history: dict[int, tuple] = {}  # tick -> (headings, readings, board)
+
+    def step(self, k: int, heading, readings, board) -> list:
+        self._history[k] = (heading, readings, list(board))
+        outs, self.states = [], []
+        for i, ((ctl, s, _, src), rx) in enumerate(zip(self.robots, self.receivers,
+                                                      strict=True)):
+            def lookup(e, v, i=i, s=s, src=src):
+                then = self._history.get(v)
+                if then is None:
+                    return None
+                return then[1][s + e], then[0][i], then[2][src[e]]
+
+            views = rx.advance(k)
+            rows = compose(views, heading[i], lookup)
+            outs.append(ctl.step(heading[i], *rows))
+            states = rx.states()
+            self.states.append(states)
+            for level, text in self.events.update(self.ids[i], states):
+                if self.recorder is not None:
+                    self.recorder.event(k, level, text)
+        oldest = min([k] + [t for t in (rx.oldest_needed() for rx in self.receivers)
+                            if t is not None])
+        for t in [t for t in self._history if t < oldest]:
+            del self._history[t]
+        return outs
+
+    def commands(self, k: int, outs) -> list[tuple[float, float]]:
+        return self.command.apply(k, [(o.v, o.omega) for o in outs])
+
+    def totals(self) -> dict:
+        return link_counters(self.states, self.command)
+
+
+def link_counters(states, command: CommandLinks) -> dict:
+    """The links' totals for a summary: every in-edge's last LinkState, and the command
+    channels."""
+    return {"links": channel_totals(s for robot in states for s in robot),
+            "command_links": command.totals()}

@@ -5,7 +5,7 @@ Every message is little-endian and starts with the same 8-byte header::
     version (uint8) | kind (uint8) | tick (uint32) | sender (int16, -1 = world)
 
 followed by a fixed body per kind (``Sensor`` also has a variable list of
-readings). Floats are float64, so a round trip is exact; NaN is allowed
+readings, ``Report`` one of link states). Floats are float64, so a round trip is exact; NaN is allowed
 everywhere a float travels.
 
 The encoding is canonical: ``decode`` accepts exactly the bytes that
@@ -21,7 +21,7 @@ from typing import NamedTuple
 
 from swarm.errors import SwarmError
 
-VERSION = 1
+VERSION = 2
 """Wire-format version, the first byte of every message."""
 
 WORLD = -1
@@ -38,9 +38,11 @@ KIND_REPORT = 2
 KIND_CONTROL = 4
 
 _HEADER = struct.Struct("<BBIh")  # version, kind, tick, sender
-_SENSOR = struct.Struct("<hdddH")  # robot, heading, v_d, omega_d, count
+_SENSOR = struct.Struct("<hdddQH")  # robot, heading, v_d, omega_d, stamp_ns, count
 _READING = struct.Struct("<hdddB")  # source, rel_x, rel_y, rel_heading, held
-_REPORT = struct.Struct("<dddddddddddI")  # v, omega, ref_v, ref_omega, telemetry (7), dropped
+# v, omega, ref_v, ref_omega, telemetry (7), dropped, stamp_ns, count
+_REPORT = struct.Struct("<dddddddddddIQH")
+_LINK = struct.Struct("<iIIIId")  # age, sent, delivered, lost, duplicates, latency_ms
 _CONTROL = struct.Struct("<B")  # code
 
 
@@ -75,6 +77,7 @@ class Sensor(NamedTuple):
     ``heading``: the robot's own compass heading (rad, world frame).
     ``v_d``, ``omega_d``: the virtual reference's velocity (m/s, rad/s);
     only meaningful for the leader, NaN otherwise.
+    ``stamp_ns``: wall clock (time.time_ns) at sending, in realtime mode; 0 in lockstep.
     """
 
     tick: int
@@ -83,6 +86,24 @@ class Sensor(NamedTuple):
     v_d: float
     omega_d: float
     neighbors: tuple[Reading, ...] = ()
+    stamp_ns: int = 0
+
+
+class LinkState(NamedTuple):
+    """A robot's view of one in-edge (in Config.in_edges order), as it reports it.
+
+    ``age``: ticks since the view it used was stamped, -1 if it has none; ``sent``,
+    ``delivered``, ``lost``, ``duplicates``: the channel's counts so far (sent =
+    delivered + lost + in flight); ``latency_ms``: measured one-way latency of the last
+    delivered message in realtime mode, NaN otherwise.
+    """
+
+    age: int
+    sent: int
+    delivered: int
+    lost: int
+    duplicates: int
+    latency_ms: float
 
 
 class Report(NamedTuple):
@@ -94,7 +115,9 @@ class Report(NamedTuple):
     its estimate of the reference velocity, for z_source = "reference". ``rho`` (m),
     ``phi``, ``alpha``, ``theta_err`` (rad), ``z``, ``v_bar`` (m/s), ``omega_bar``
     (rad/s): controller telemetry for the log. ``dropped``: incoming messages the robot
-    has dropped so far (malformed, foreign, wrong version, misfit).
+    has dropped so far (malformed, foreign, wrong version, misfit). ``stamp_ns``: wall
+    clock at sending in realtime mode, 0 in lockstep. ``links``: one
+    :class:`LinkState` per in-edge when links are impaired (else empty).
     """
 
     tick: int
@@ -111,6 +134,8 @@ class Report(NamedTuple):
     v_bar: float
     omega_bar: float
     dropped: int = 0
+    stamp_ns: int = 0
+    links: tuple[LinkState, ...] = ()
 
 
 class Control(NamedTuple):
@@ -136,7 +161,8 @@ def encode(msg: Message) -> bytes:
         if isinstance(msg, Sensor):
             parts = [
                 _HEADER.pack(VERSION, KIND_SENSOR, msg.tick, WORLD),
-                _SENSOR.pack(msg.robot, msg.heading, msg.v_d, msg.omega_d, len(msg.neighbors)),
+                _SENSOR.pack(msg.robot, msg.heading, msg.v_d, msg.omega_d, msg.stamp_ns,
+                             len(msg.neighbors)),
             ]
             for r in msg.neighbors:
                 if not isinstance(r.held, bool):
@@ -147,9 +173,10 @@ def encode(msg: Message) -> bytes:
             head = _HEADER.pack(VERSION, KIND_REPORT, msg.tick, msg.sender)
             body = _REPORT.pack(
                 msg.v, msg.omega, msg.ref_v, msg.ref_omega, msg.rho, msg.phi, msg.alpha,
-                msg.theta_err, msg.z, msg.v_bar, msg.omega_bar, msg.dropped,
+                msg.theta_err, msg.z, msg.v_bar, msg.omega_bar, msg.dropped, msg.stamp_ns,
+                len(msg.links),
             )
-            return head + body
+            return b"".join([head, body, *(_LINK.pack(*s) for s in msg.links)])
         if isinstance(msg, Control):
             return _HEADER.pack(VERSION, KIND_CONTROL, msg.tick, WORLD) + _CONTROL.pack(msg.code)
     except (struct.error, AttributeError, TypeError) as exc:
@@ -171,7 +198,7 @@ def decode(data: bytes) -> Message:
         _expect_world(sender, kind)
         if len(body) < _SENSOR.size:
             raise MessageError("short sensor message")
-        robot, heading, v_d, omega_d, count = _SENSOR.unpack_from(body)
+        robot, heading, v_d, omega_d, stamp_ns, count = _SENSOR.unpack_from(body)
         _expect_size(body, _SENSOR.size + count * _READING.size, kind)
         neighbors = []
         for source, rel_x, rel_y, rel_heading, held in _READING.iter_unpack(body[_SENSOR.size :]):
@@ -179,10 +206,14 @@ def decode(data: bytes) -> Message:
                 raise MessageError(f"sensor reading: held flag {held}, expected 0 or 1")
             neighbors.append(Reading(source, rel_x, rel_y, rel_heading, bool(held)))
         neighbors = tuple(neighbors)
-        return Sensor(tick, robot, heading, v_d, omega_d, neighbors)
+        return Sensor(tick, robot, heading, v_d, omega_d, neighbors, stamp_ns)
     if kind == KIND_REPORT:
-        _expect_size(body, _REPORT.size, kind)
-        return Report(tick, sender, *_REPORT.unpack(body))
+        if len(body) < _REPORT.size:
+            raise MessageError("short report message")
+        *fields, count = _REPORT.unpack_from(body)
+        _expect_size(body, _REPORT.size + count * _LINK.size, kind)
+        links = tuple(LinkState(*s) for s in _LINK.iter_unpack(body[_REPORT.size:]))
+        return Report(tick, sender, *fields, links)
     if kind == KIND_CONTROL:
         _expect_world(sender, kind)
         _expect_size(body, _CONTROL.size, kind)

@@ -7,7 +7,12 @@ Topics (log time = publish time = simulated time, ns from t = 0):
 - ``/scene``                   foxglove.SceneUpdate: robots, their reference points (6),
                                graph edges, trails; at ``record.scene_rate_hz``
 - ``/log``                     foxglove.Log: events (start, warnings, faults, end)
-- ``/robots/<id>/command``     JSON swarm.Command {v, omega}
+- ``/robots/<id>/command``     JSON swarm.Command {v, omega}, plus {applied_v, applied_omega}
+                               (what the world applied) when the command channel is impaired
+- ``/robots/<id>/links``       JSON swarm.Links, when links are impaired: per in-edge
+                               (``from``: source ids, -1 the reference) the age of the view
+                               in use (s; null: none), sent/delivered/lost/duplicates
+                               counts, the measured one-way latency (ms, realtime)
 - ``/robots/<id>/telemetry``   JSON swarm.Telemetry {rho, phi, alpha, theta_err, z,
                                v_bar, omega_bar}
 - ``/formation/error``         JSON swarm.FormationError {rms, errors[]} (errors in robot order)
@@ -37,7 +42,11 @@ from swarm.geometry import yaw_quaternion
 
 _NUMBER = {"type": ["number", "null"]}  # null: NaN (a held robot)
 _SCHEMAS = {
-    "swarm.Command": {"v": _NUMBER, "omega": _NUMBER},
+    "swarm.Command": {"v": _NUMBER, "omega": _NUMBER, "applied_v": _NUMBER,
+                      "applied_omega": _NUMBER},
+    "swarm.Links": {k: {"type": "array", "items": _NUMBER} for k in
+                    ("from", "age_s", "sent", "delivered", "lost", "duplicates",
+                     "latency_ms")},
     "swarm.Telemetry": {k: _NUMBER for k in
                         ("rho", "phi", "alpha", "theta_err", "z", "v_bar", "omega_bar")},
     "swarm.FormationError": {"rms": _NUMBER, "errors": {"type": "array", "items": _NUMBER}},
@@ -100,6 +109,11 @@ class Recorder:
                                       message_encoding="json", context=ctx) for i in self.ids]
         self._tel = [foxglove.Channel(f"/robots/{i}/telemetry", schema=tel,
                                       message_encoding="json", context=ctx) for i in self.ids]
+        links = _json_schema("swarm.Links")
+        self._links = [] if config.links.identity else [
+            foxglove.Channel(f"/robots/{i}/links", schema=links, message_encoding="json",
+                             context=ctx) for i in self.ids]
+        self._sources = [[e.source for e in config.in_edges(i)] for i in self.ids]
         self._err = foxglove.Channel("/formation/error", schema=_json_schema(
             "swarm.FormationError"), message_encoding="json", context=ctx)
         self._stats = foxglove.Channel("/stats", schema=_json_schema("swarm.Stats"),
@@ -128,11 +142,13 @@ class Recorder:
 
     # --------------------------------------------------------------- per tick
     def tick(self, k: int, poses: np.ndarray, refs: np.ndarray, outputs,
-             errors: np.ndarray, rms_value: float) -> None:
+             errors: np.ndarray, rms_value: float, applied=None, links=None) -> None:
         """Record tick k. poses: (n+1, 3) robots then the virtual reference; refs: (n,)
         complex reference points pbar_i; outputs: per robot an agents.controller.Output
         (or a row in its field order: v, omega, ref_v, ref_omega, then TELEMETRY_FIELDS);
-        errors: (n,)."""
+        errors: (n,). When links are impaired: applied, per robot the (v, omega) the
+        world applied; links, per robot its messages.LinkState per in-edge (empty: no
+        record, e.g. a held robot)."""
         ns = k * self._dt_ns
         stamp = _stamp(ns)
         xs, ys = poses[:, 0].tolist(), poses[:, 1].tolist()
@@ -151,9 +167,24 @@ class Recorder:
                                           pose=robot_poses[self.n]), log_time=ns)
         # orjson: ~2.5x faster than formatting floats in Python; NaN (a held robot) -> null
         for r, out in enumerate(outputs):
-            self._cmd[r].log(dumps({"v": out[0], "omega": out[1]}), log_time=ns)
+            cmd = {"v": out[0], "omega": out[1]}
+            if applied is not None:
+                cmd["applied_v"], cmd["applied_omega"] = applied[r]
+            self._cmd[r].log(dumps(cmd), log_time=ns)
             tel = dict(zip(TELEMETRY_FIELDS, out[4:11], strict=True))
             self._tel[r].log(dumps(tel), log_time=ns)
+        if links is not None:
+            dt = self.config.run.dt_s
+            for r, states in enumerate(links):
+                if states:
+                    self._links[r].log(dumps({
+                        "from": self._sources[r],
+                        "age_s": [None if s.age < 0 else s.age * dt for s in states],
+                        "sent": [s.sent for s in states],
+                        "delivered": [s.delivered for s in states],
+                        "lost": [s.lost for s in states],
+                        "duplicates": [s.duplicates for s in states],
+                        "latency_ms": [s.latency_ms for s in states]}), log_time=ns)
         self._err.log(dumps({"rms": float(rms_value), "errors": errors},
                             option=OPT_SERIALIZE_NUMPY), log_time=ns)
         if k % self._flush_every == self._flush_every - 1:

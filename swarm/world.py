@@ -21,8 +21,9 @@ import numpy as np
 from agents.controller import Output
 from swarm import messages as m
 from swarm.config import Config
-from swarm.engine import RunResult
+from swarm.engine import RunResult, link_counters
 from swarm.errors import RunError
+from swarm.links import CommandLinks, LinkEvents
 from swarm.metrics import rms
 from swarm.recorder import Recorder
 from swarm.transport import Counters, Keys, Node, decoding
@@ -60,6 +61,10 @@ class World:
         self._rejoining: set[int] = set()  # back this tick: waited for, still "held" to others
         self._exits_seen: set[int] = set()  # robots whose process exit was handled
         self._robot_drops = [0] * self.n
+        impaired = not config.links.identity
+        self.command_links = CommandLinks(config) if impaired else None
+        self.link_events = LinkEvents(config) if impaired else None
+        self._links: list[tuple] = [()] * self.n  # each robot's last link states
         # barrier state, guarded by _lock
         self._lock = threading.Lock()
         self._complete = threading.Event()
@@ -85,6 +90,7 @@ class World:
             self._out[i] = Output(cmd.v, cmd.omega, cmd.ref_v, cmd.ref_omega, cmd.rho, cmd.phi,
                                   cmd.alpha, cmd.theta_err, cmd.z, cmd.v_bar, cmd.omega_bar)
             self._robot_drops[i] = cmd.dropped
+            self._links[i] = cmd.links
             if self._count == self.n:
                 self._complete.set()
 
@@ -132,10 +138,18 @@ class World:
                 errors = model.formation_errors(refs)
                 rms_series[k] = rms(errors)
                 outs = list(self._out)
+                applied = links = None
+                if self.command_links is not None:
+                    applied = self.command_links.apply(k, [(o.v, o.omega) for o in outs])
+                    for i in self.held:
+                        applied[i] = (0.0, 0.0)
+                    links = [() if i in self.held else s for i, s in enumerate(self._links)]
                 # counters as of this tick's barrier: the same in every run of a config
                 stats = self.summary_counters() if k % 100 == 0 else None
-                pending = (k, model.poses, refs, outs, errors, rms_series[k], stats)
-                model.advance([o.v for o in outs], [o.omega for o in outs])
+                pending = (k, model.poses, refs, outs, errors, rms_series[k], stats, applied,
+                           links)
+                moves = outs if applied is None else applied
+                model.advance([o[0] for o in moves], [o[1] for o in moves])
                 if progress is not None and k % 100 == 0:
                     progress(k, ticks)
             k = ticks
@@ -162,7 +176,10 @@ class World:
 
     def summary_counters(self) -> dict:
         c = self.counters.snapshot()
+        links = {} if self.command_links is None else link_counters(self._links,
+                                                                     self.command_links)
         return {
+            **links,
             "commands_received": c["decoded"],
             "commands_dropped": self.counters.dropped,
             "commands_late": self.late_commands,
@@ -260,8 +277,12 @@ class World:
         if self.recorder is not None:
             self.recorder.event(k, level, message)
 
-    def _record(self, k, poses, refs, outs, errors, rms_value, stats) -> None:
+    def _record(self, k, poses, refs, outs, errors, rms_value, stats, applied, links) -> None:
         if self.recorder is not None:
-            self.recorder.tick(k, poses, refs, outs, errors, rms_value)
+            for i, states in enumerate(links or ()):
+                if states:
+                    for level, text in self.link_events.update(self.ids[i], states):
+                        self.recorder.event(k, level, text)
+            self.recorder.tick(k, poses, refs, outs, errors, rms_value, applied, links)
             if stats is not None:
                 self.recorder.stats(k, stats)

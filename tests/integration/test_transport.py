@@ -211,7 +211,7 @@ def test_bad_payloads_are_counted_and_dropped(
         pub = router.publisher(keys.report(2))
         for payload in [
             b"",
-            b"\x01\x02garbage",
+            bytes([m.VERSION]) + b"\x02garbage",  # right version, truncated body
             b"\x07" + m.encode(good)[1:],  # another version
             m.encode(m.Report(9, 4, *[0.1] * 11)),  # unknown sender
             m.encode(m.Control(9, m.STOP)),  # wrong kind for this key

@@ -157,18 +157,15 @@ def base() -> dict[str, Any]:
     }
 
 
-LINKS_WARNING = "links: delay, jitter and loss are validated but not yet applied"
-
-
 def test_base_is_valid() -> None:
     cfg = config_from_dict(base(), "base.toml")
-    assert len(cfg.warnings) == 1 and LINKS_WARNING in cfg.warnings[0]  # base sets links
+    assert cfg.warnings == () and not cfg.links.identity
 
 
-def test_links_warning_only_when_links_are_set() -> None:
+def test_no_links_table_is_the_identity() -> None:
     d = base()
     del d["links"]
-    assert config_from_dict(d, "base.toml").warnings == ()
+    assert config_from_dict(d, "base.toml").links.identity
 
 
 def problems_of(data: dict[str, Any], name: str = "base.toml") -> list[str]:
@@ -305,7 +302,13 @@ def test_link_overrides_change_only_the_given_keys() -> None:
     cfg = load_config(CASES / "valid-link-overrides.toml")
     default = cfg.links.default
     assert (default.delay_ms, default.jitter_ms, default.loss) == (5.0, 1.0, 0.01)
-    o1, o2 = cfg.links.overrides
+    assert (default.jitter_dist, default.burst_p, default.burst_r) == ("normal", 0.05, 0.5)
+    assert cfg.links.stale_after_s == 0.25
+    assert (cfg.links.command.delay_ms, cfg.links.command.duplicate) == (20.0, 0.1)
+    assert cfg.links.command.loss == 0.0  # the command channel does not inherit the defaults
+    ref, o1, o2 = cfg.links.overrides
+    assert (ref.source, ref.target, ref.link.reorder, ref.link.delay_ms) == (-1, 0, 0.25, 5.0)
+    assert cfg.links.profile(-1, 0) is ref.link and cfg.links.profile(1, 2) is default
     assert (o1.source, o1.target) == (0, 1)
     assert (o1.link.delay_ms, o1.link.jitter_ms, o1.link.loss) == (50.0, 1.0, 0.01)
     assert (o2.link.delay_ms, o2.link.jitter_ms, o2.link.loss) == (5.0, 0.0, 1.0)

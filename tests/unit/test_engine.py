@@ -35,7 +35,7 @@ class Tape:
     def __init__(self):
         self.rows = []
 
-    def tick(self, k, poses, refs, outputs, errors, rms_value):
+    def tick(self, k, poses, refs, outputs, errors, rms_value, applied=None, links=None):
         assert all(isinstance(o, Output) for o in outputs)
         self.rows.append({
             "k": k, "poses": np.array(poses), "refs": np.array(refs),

@@ -16,10 +16,16 @@ ticks = st.integers(0, 2**32 - 1)
 ids = st.integers(-(2**15), 2**15 - 1)
 
 readings = st.builds(m.Reading, ids, finite, finite, finite, st.booleans())
+u32 = st.integers(0, 2**32 - 1)
+stamps = st.integers(0, 2**64 - 1)
+link_states = st.builds(m.LinkState, st.integers(-(2**31), 2**31 - 1), u32, u32, u32, u32,
+                        finite)
 sensors = st.builds(
-    m.Sensor, ticks, ids, finite, finite, finite, st.lists(readings, max_size=20).map(tuple)
+    m.Sensor, ticks, ids, finite, finite, finite, st.lists(readings, max_size=20).map(tuple),
+    stamps
 )
-reports = st.builds(m.Report, ticks, ids, *[finite] * 11, st.integers(0, 2**32 - 1))
+reports = st.builds(m.Report, ticks, ids, *[finite] * 11, u32, stamps,
+                    st.lists(link_states, max_size=8).map(tuple))
 controls = st.builds(m.Control, ticks, st.integers(0, 255))
 any_message = st.one_of(sensors, reports, controls)
 
@@ -97,7 +103,18 @@ def test_unknown_kind_raises(msg: m.Message, kind: int) -> None:
 
 def test_sensor_count_must_match_length() -> None:
     raw = bytearray(m.encode(m.Sensor(1, 0, 0.0, 0.0, 0.0, (m.Reading(1, 0.0, 0.0, 0.0),))))
-    count_at = 8 + 26  # header, then robot + three floats
+    count_at = 8 + 34  # header, then robot + three floats + stamp
+    for count in (0, 2, 65535):
+        struct.pack_into("<H", raw, count_at, count)
+        with pytest.raises(m.MessageError):
+            m.decode(bytes(raw))
+
+
+def test_report_link_count_must_match_length() -> None:
+    state = m.LinkState(3, 10, 6, 3, 1, float("nan"))
+    raw = bytearray(m.encode(m.Report(1, 2, *[0.0] * 11, 0, 0, (state,))))
+    count_at = 8 + 11 * 8 + 4 + 8  # header, floats, dropped, stamp
+    assert struct.unpack_from("<H", raw, count_at) == (1,)
     for count in (0, 2, 65535):
         struct.pack_into("<H", raw, count_at, count)
         with pytest.raises(m.MessageError):
