@@ -36,6 +36,14 @@ SetOpt = Annotated[list[str] | None, typer.Option(
 SeedOpt = Annotated[int | None, typer.Option(help="Random seed (overrides run.seed).")]
 OutOpt = Annotated[Path, typer.Option("--out", "-o", help="MCAP log to write.")]
 ProgressOpt = Annotated[bool, typer.Option(help="Show a progress bar on runs over 1 s.")]
+DelayOpt = Annotated[float | None, typer.Option(
+    "--delay-ms", help="Delay of every link, ms (= --set links.delay_ms=...; applied after "
+    "--set).", show_default=False)]
+JitterOpt = Annotated[float | None, typer.Option(
+    "--jitter-ms", help="Jitter of every link, ms (links.jitter_ms).", show_default=False)]
+LossOpt = Annotated[float | None, typer.Option(
+    "--loss", help="Independent loss probability of every link, 0..1 (links.loss).",
+    show_default=False)]
 
 
 def command(*args, **kwargs):
@@ -55,16 +63,25 @@ def command(*args, **kwargs):
     return wrap
 
 
-def _load(config: Path, sets: list[str] | None, seed: int | None = None):
+def _load(config: Path, sets: list[str] | None, seed: int | None = None,
+          delay_ms: float | None = None, jitter_ms: float | None = None,
+          loss: float | None = None):
     from swarm.config import load_config
 
-    sets = list(sets or [])
+    sets = list(sets or []) + link_sets(delay_ms, jitter_ms, loss)
     if seed is not None:
         sets.append(f"run.seed={seed}")
     cfg = load_config(config, sets)
     for w in cfg.warnings:
         typer.echo(f"warning: {w}", err=True)
     return cfg
+
+
+def link_sets(delay_ms: float | None = None, jitter_ms: float | None = None,
+              loss: float | None = None) -> list[str]:
+    """--set items for the link shortcuts that are given (they apply to every link)."""
+    given = {"delay_ms": delay_ms, "jitter_ms": jitter_ms, "loss": loss}
+    return [f"links.{k}={v!r}" for k, v in given.items() if v is not None]
 
 
 def _version(value: bool) -> None:
@@ -165,13 +182,16 @@ def simulate(
     out: OutOpt = Path("run.mcap"),
     set_: SetOpt = None,
     seed: SeedOpt = None,
+    delay_ms: DelayOpt = None,
+    jitter_ms: JitterOpt = None,
+    loss: LossOpt = None,
     progress: ProgressOpt = True,
 ) -> None:
     """Run a config in one process (the in-process engine) and write its MCAP log."""
     from swarm.engine import simulate as run_engine
     from swarm.recorder import Recorder
 
-    cfg = _load(config, set_, seed)
+    cfg = _load(config, set_, seed, delay_ms, jitter_ms, loss)
     out.parent.mkdir(parents=True, exist_ok=True)
     bar = _Progress(cfg.run.ticks, cfg.run.dt_s, progress and sys.stderr.isatty())
     start = time.perf_counter()
@@ -287,6 +307,9 @@ def run(
     out: OutOpt = Path("run.mcap"),
     set_: SetOpt = None,
     seed: SeedOpt = None,
+    delay_ms: DelayOpt = None,
+    jitter_ms: JitterOpt = None,
+    loss: LossOpt = None,
     progress: ProgressOpt = True,
 ) -> None:
     """Run a config as a real swarm: the world plus one OS process per robot over zenoh.
@@ -295,7 +318,7 @@ def run(
     Exit code 0 when the run completes, 1 when a robot fails (named in the message),
     130/143 when interrupted by Ctrl-C/SIGTERM (the log is still finalised).
     """
-    cfg = _load(config, set_, seed)
+    cfg = _load(config, set_, seed, delay_ms, jitter_ms, loss)
     _serve(cfg, out, progress, spawn=True)
 
 
