@@ -135,7 +135,7 @@ class RobotController:
                 nan = math.nan
                 return Output(0.0, 0.0, 0.0, 0.0, nan, nan, nan, nan, self.z, nan, nan)
             total = math.fsum(w for w, _ in kept)
-            edges = [(w / total if ok else 0.0, d) for (w, d), ok in zip(edges, live)]
+            edges = [(w / total if ok else 0.0, d) for (w, d), ok in zip(edges, live, strict=True)]
         rot = complex(math.cos(heading), math.sin(heading))
         pos = head = vel = ref = 0j
         for (w, d), (rx, ry, rh), (v, om, rv, rom) in zip(edges, readings, reports,

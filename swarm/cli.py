@@ -66,7 +66,7 @@ def command(*args, **kwargs):
 def _load(config: Path, sets: list[str] | None, seed: int | None = None,
           delay_ms: float | None = None, jitter_ms: float | None = None,
           loss: float | None = None):
-    from swarm.config import load_config
+    from swarm.config import link_sets, load_config
 
     sets = list(sets or []) + link_sets(delay_ms, jitter_ms, loss)
     if seed is not None:
@@ -75,13 +75,6 @@ def _load(config: Path, sets: list[str] | None, seed: int | None = None,
     for w in cfg.warnings:
         typer.echo(f"warning: {w}", err=True)
     return cfg
-
-
-def link_sets(delay_ms: float | None = None, jitter_ms: float | None = None,
-              loss: float | None = None) -> list[str]:
-    """--set items for the link shortcuts that are given (they apply to every link)."""
-    given = {"delay_ms": delay_ms, "jitter_ms": jitter_ms, "loss": loss}
-    return [f"links.{k}={v!r}" for k, v in given.items() if v is not None]
 
 
 def _version(value: bool) -> None:

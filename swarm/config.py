@@ -648,6 +648,13 @@ def apply_overrides(data: dict[str, Any], sets: list[str], name: str) -> dict[st
     return out
 
 
+def link_sets(delay_ms: float | None = None, jitter_ms: float | None = None,
+              loss: float | None = None) -> list[str]:
+    """--set items for the link shortcuts that are given (they apply to every link)."""
+    given = {"delay_ms": delay_ms, "jitter_ms": jitter_ms, "loss": loss}
+    return [f"links.{k}={v!r}" for k, v in given.items() if v is not None]
+
+
 def load_config(path: str | Path, sets: list[str] | None = None) -> Config:
     """Read, override and validate a topology file; raise ConfigError naming every defect."""
     path = Path(path)

@@ -103,12 +103,12 @@ class RobotProcesses:
 def serve(config: Config, out: Path, *, spawn: bool, listen: str | None = None,
           run_id: str | None = None, wait_s: float | None = None,
           progress: Callable[[int, int], None] | None = None,
-          status: Callable[[str], None] | None = None) -> Outcome:
+          status: Callable[[str], None] | None = None, keep_poses: bool = False) -> Outcome:
     """Run the world, writing ``out``; with ``spawn`` also start every robot process.
 
     listen: zenoh endpoint of the world's router (default: an ephemeral loopback port).
     wait_s: how long to wait for every robot to be alive (default 10 s + 0.1 s/robot
-    when spawning, 120 s otherwise).
+    when spawning, 120 s otherwise). keep_poses: keep every tick's poses in the result.
     """
     say = status or (lambda _msg: None)
     run_id = run_id or new_run_id()
@@ -148,7 +148,8 @@ def serve(config: Config, out: Path, *, spawn: bool, listen: str | None = None,
                 result = world.run(barrier_timeout_s=config.emulator.barrier_timeout_s,
                                    policy=config.emulator.on_timeout,
                                    exited=robots.exited if robots else None,
-                                   progress=on_progress, stop=lambda: bool(stop))
+                                   progress=on_progress, stop=lambda: bool(stop),
+                                   keep_poses=keep_poses)
                 outcome.result = result
                 if result.error:
                     outcome.error = result.error

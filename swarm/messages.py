@@ -4,9 +4,9 @@ Every message is little-endian and starts with the same 8-byte header::
 
     version (uint8) | kind (uint8) | tick (uint32) | sender (int16, -1 = world)
 
-followed by a fixed body per kind (``Sensor`` also has a variable list of
-readings, ``Report`` one of link states). Floats are float64, so a round trip is exact; NaN is allowed
-everywhere a float travels.
+followed by a fixed body per kind; ``Sensor`` ends with a variable list of
+readings, ``Report`` with one of link states. Floats are float64, so a round trip
+is exact; NaN is allowed everywhere a float travels.
 
 The encoding is canonical: ``decode`` accepts exactly the bytes that
 ``encode`` produces, and raises :class:`MessageError` for anything else.

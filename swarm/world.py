@@ -108,7 +108,7 @@ class World:
     def run(self, *, barrier_timeout_s: float, policy: str,
             exited: Callable[[], dict[int, int]] | None = None,
             progress: Callable[[int, int], None] | None = None,
-            stop: Callable[[], bool] | None = None) -> RunResult:
+            stop: Callable[[], bool] | None = None, keep_poses: bool = False) -> RunResult:
         """Run every tick; return the result.
 
         exited(): robot id -> exit code of robot processes that have ended (launcher).
@@ -120,6 +120,7 @@ class World:
         model, ticks = self.model, self.config.run.ticks
         t = np.arange(ticks) * self.config.run.dt_s
         rms_series = np.zeros(ticks)
+        poses = np.zeros((ticks, self.n, 3)) if keep_poses else None
         pending = None  # tick k-1's record, written while the robots compute tick k
         interrupted = False
         error = None
@@ -137,6 +138,8 @@ class World:
                 refs = model.references()
                 errors = model.formation_errors(refs)
                 rms_series[k] = rms(errors)
+                if poses is not None:
+                    poses[k] = model.poses[: self.n]
                 outs = list(self._out)
                 applied = links = None
                 if self.command_links is not None:
@@ -164,6 +167,7 @@ class World:
         result = RunResult(t=t[:k], dt_s=self.config.run.dt_s, rms=rms_series[:k],
                            final_poses=model.poses[: self.n].copy(),
                            threshold=self.config.record.settle_threshold,
+                           poses=None if poses is None else poses[:k],
                            interrupted=interrupted, counters=self.summary_counters(),
                            error=error)
         if self.recorder is not None:

@@ -1,0 +1,145 @@
+"""Fault-injection helpers for your own tests (pytest-friendly, no fixtures required).
+
+    from swarm.testing import run_swarm
+
+    def test_tracking_survives_lossy_links(tmp_path):
+        result = run_swarm("configs/hexagon_tracking.toml", delay_ms=50, loss=0.1,
+                           sets=["run.duration_s=30"], log_dir=tmp_path)
+        assert result.ok, result.error
+        assert result.rms_at(30.0) < 0.1
+        assert result.counters["links"]["lost"] > 0
+
+:func:`run_swarm` runs a config (a path or a loaded :class:`~swarm.config.Config`) with
+overrides on either engine -- ``"inprocess"`` (one process, fast, the default) or
+``"emulator"`` (a world plus one OS process per robot over zenoh on loopback) -- and
+returns a :class:`SwarmResult`: metrics, the log's events (read back from the MCAP
+file), the counters and the log's path. Both engines apply the same link model, so a
+lockstep test can use the fast engine and switch to the emulator when the fault is
+about processes or transport. See docs/FAULTS.md and tests/test_example_faults.py.
+"""
+
+from __future__ import annotations
+
+import re
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from swarm.config import Config, apply_overrides, config_from_dict, link_sets, load_config
+from swarm.engine import RunResult
+from swarm.metrics import settling_time
+
+ENGINES = ("inprocess", "emulator")
+
+
+@dataclass(frozen=True)
+class Event:
+    """One entry of the run's /log topic."""
+
+    t_s: float  # simulated time
+    level: str  # debug, info, warning, error
+    message: str
+
+
+@dataclass
+class SwarmResult:
+    """What :func:`run_swarm` returns. Times are simulated seconds."""
+
+    config: Config
+    engine: str
+    log_path: Path
+    exit_code: int  # 0: completed; 1: a robot failed (emulator); 130/143: interrupted
+    error: str | None
+    run: RunResult | None  # t, rms, final_poses (and poses when keep_poses)
+    summary: dict
+    events: list[Event] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        """The run completed every tick without an error."""
+        return self.exit_code == 0 and self.error is None and self.run is not None
+
+    @property
+    def counters(self) -> dict:
+        """Link totals (``links``, ``command_links``) and, for the emulator, transport
+        counters (``commands_received``, ``commands_dropped``, ...)."""
+        return self.summary.get("counters", {})
+
+    @property
+    def final_rms(self) -> float:
+        return float(self.run.rms[-1])
+
+    @property
+    def peak_rms(self) -> float:
+        return float(self.run.rms.max())
+
+    def settling_time(self, threshold: float | None = None) -> float | None:
+        """First time after which the RMS stays below ``threshold`` (default: the
+        config's record.settle_threshold); None if it never settles."""
+        thr = self.config.record.settle_threshold if threshold is None else threshold
+        return settling_time(self.run.t, self.run.rms, thr)
+
+    def rms_at(self, t_s: float) -> float:
+        """Formation RMS at the last tick at or before ``t_s``."""
+        k = int(np.searchsorted(self.run.t, t_s + 1e-9, side="right")) - 1
+        return float(self.run.rms[max(k, 0)])
+
+    def events_matching(self, pattern: str, level: str | None = None) -> list[Event]:
+        """Events whose message matches the regular expression ``pattern``."""
+        rx = re.compile(pattern)
+        return [e for e in self.events if rx.search(e.message)
+                and (level is None or e.level == level)]
+
+
+def run_swarm(config: str | Path | Config, *, engine: str = "inprocess",
+              sets: list[str] | tuple[str, ...] = (), seed: int | None = None,
+              delay_ms: float | None = None, jitter_ms: float | None = None,
+              loss: float | None = None, log_dir: str | Path | None = None,
+              keep_poses: bool = False) -> SwarmResult:
+    """Run ``config`` with overrides and return its :class:`SwarmResult`.
+
+    ``sets``: ``dotted.key=value`` overrides, validated like ``--set``; ``delay_ms``,
+    ``jitter_ms``, ``loss``: shortcuts for every link, applied after ``sets``; ``seed``
+    overrides run.seed. ``log_dir``: where ``run.mcap`` goes (default: a new temporary
+    directory, kept so the log can be inspected). Raises ConfigError for bad overrides.
+    """
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be one of {ENGINES}, not {engine!r}")
+    extra = list(sets) + link_sets(delay_ms, jitter_ms, loss)
+    if seed is not None:
+        extra.append(f"run.seed={seed}")
+    if isinstance(config, Config):
+        cfg = config_from_dict(apply_overrides(config.raw, extra, config.name), config.name)
+    else:
+        cfg = load_config(config, extra)
+    where = Path(log_dir) if log_dir is not None else Path(tempfile.mkdtemp(prefix="swarm-"))
+    where.mkdir(parents=True, exist_ok=True)
+    log = where / "run.mcap"
+    if engine == "inprocess":
+        from swarm.engine import simulate
+        from swarm.recorder import Recorder
+
+        with Recorder(log, cfg, engine="inprocess") as rec:
+            result = simulate(cfg, rec, keep_poses=keep_poses)
+            summary = result.summary()
+            rec.close(summary)
+        exit_code, error = (130 if result.interrupted else 0), None
+    else:
+        from swarm.launcher import serve
+
+        outcome = serve(cfg, log, spawn=True, keep_poses=keep_poses)
+        result, exit_code, error = outcome.result, outcome.exit_code, outcome.error
+        summary = result.summary() if result is not None else {}
+    return SwarmResult(config=cfg, engine=engine, log_path=log, exit_code=exit_code,
+                       error=error, run=result, summary=summary, events=read_events(log))
+
+
+def read_events(path: str | Path) -> list[Event]:
+    """The /log entries of an MCAP run log, in order (works on unfinished logs too)."""
+    from swarm.logfile import iter_protobuf
+
+    names = {0: "unknown", 1: "debug", 2: "info", 3: "warning", 4: "error", 5: "fatal"}
+    return [Event(t, names.get(int(msg.level), str(msg.level)), msg.message)
+            for _, t, msg in iter_protobuf(path, ["/log"])]
