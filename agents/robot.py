@@ -16,9 +16,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import queue
 import sys
 import threading
+import time
 from pathlib import Path
 
 from agents.controller import controller_for
@@ -163,12 +165,119 @@ class RobotLogic:
         return m.Report(k, self.id, *out, self.dropped + transport_dropped)
 
 
+class RealtimeLogic:
+    """Robot ``robot_id`` in realtime mode (DESIGN.md "Time"): it acts on every sensor
+    message as it arrives, with the freshest view of each in-neighbour delivered so far.
+
+    Each in-edge's messages pass its link (swarm.links) on arrival: the view stamped k
+    (the tick-k reading, and the neighbour's tick-(k-1) report) is lost, or delivered
+    after its drawn delay, a wall-clock delay on top of the transport's, through a
+    :class:`swarm.links.TimerQueue` served by the main loop (never a sleep in a zenoh
+    callback). Times: ``now`` is time.monotonic(), ``wall_ns`` time.time_ns().
+    """
+
+    def __init__(self, config: Config, robot_id: int):
+        from swarm.links import EDGE, Channel, ChannelStats, TimerQueue
+
+        self.inner = RobotLogic(config, robot_id)  # id check, controller, in-neighbours
+        self.id, self.controller = robot_id, self.inner.controller
+        seed = config.run.seed
+        self.sources = self.inner.sources
+        self.channels = [Channel(config.links.profile(s, robot_id), seed, EDGE, s, robot_id)
+                         for s in self.sources]
+        self.stats = [ChannelStats() for _ in self.sources]
+        self.stale_ticks = config.links.stale_after_s / config.run.dt_s
+        self.timers = TimerQueue()
+        self.readings: list[tuple | None] = [None] * len(self.sources)  # freshest per edge
+        self.reports: dict[int, tuple] = {}  # source -> (tick, row, latency_ms)
+        self.latency = [math.nan] * len(self.sources)
+        self.dropped = 0
+
+    def on_sensor(self, msg: m.Sensor, now: float, wall_ns: int,
+                  transport_dropped: int = 0) -> m.Report | None:
+        """A sensor message arrived: pass its readings through the links, act, report."""
+        if msg.robot != self.id or [r.source for r in msg.neighbors] != self.sources:
+            self.dropped += 1
+            return None
+        for e, r in enumerate(msg.neighbors):
+            ref = (msg.v_d, msg.omega_d, msg.v_d, msg.omega_d) if r.source == m.REFERENCE \
+                else None
+            self._send(e, msg.tick, ("reading", e, msg.tick, r, msg.heading, ref,
+                                     msg.stamp_ns), now, wall_ns, count=True)
+        k = msg.tick
+        views = [None if got is None or k - got[0] > self.stale_ticks else got[0]
+                 for got in self.readings]
+        readings, rows, live = compose(views, msg.heading, self._view)
+        out = self.controller.step(msg.heading, readings, rows, live)
+        states = tuple(m.LinkState(-1 if v is None else k - v, st.sent, st.delivered, st.lost,
+                                   st.duplicates, lat)
+                       for v, st, lat in zip(views, self.stats, self.latency, strict=True))
+        return m.Report(k, self.id, *out, self.dropped + transport_dropped, time.time_ns(),
+                        states)
+
+    def on_report(self, msg: m.Report, now: float, wall_ns: int) -> None:
+        """An in-neighbour's report arrived: it travels with the view stamped tick + 1."""
+        for e, s in enumerate(self.sources):
+            if s == msg.sender:
+                row = (msg.v, msg.omega, msg.ref_v, msg.ref_omega)
+                self._send(e, msg.tick + 1, ("report", e, msg.tick, row, msg.stamp_ns), now,
+                           wall_ns, count=False)
+
+    def _send(self, e: int, view: int, item: tuple, now: float, wall_ns: int,
+              count: bool) -> None:
+        delays = self.channels[e].fate(view)
+        if count:
+            self.stats[e].sent += 1
+            if not delays:
+                self.stats[e].lost += 1
+        for n, d in enumerate(delays):
+            copy = (*item, count and n == 0, count and n > 0)
+            if d == 0.0:
+                self.deliver(copy, wall_ns)
+            else:
+                self.timers.push(now + d, copy)
+
+    def deliver(self, item: tuple, wall_ns: int) -> None:
+        """A message whose delay has run out reaches the robot."""
+        if item[0] == "reading":
+            _, e, tick, r, heading, ref, stamp, first, extra = item
+            st = self.stats[e]
+            st.delivered += first
+            st.duplicates += extra
+            held = self.readings[e]
+            if held is not None and held[0] >= tick:
+                st.stale += 1
+                return
+            self.readings[e] = (tick, (r.rel_x, r.rel_y, r.rel_heading), heading, ref, r.held)
+            if ref is not None:  # the reference link: its latency is the sensor's
+                self.latency[e] = (wall_ns - stamp) / 1e6
+        else:
+            _, e, tick, row, stamp, _, _ = item
+            source = self.sources[e]
+            held = self.reports.get(source)
+            if held is None or held[0] < tick:
+                self.reports[source] = (tick, row)
+                self.latency[e] = (wall_ns - stamp) / 1e6  # robot -> robot, as measured
+
+    def due(self, now: float, wall_ns: int) -> None:
+        for item in self.timers.pop_due(now):
+            self.deliver(item, wall_ns)
+
+    def _view(self, e: int, v: int):
+        tick, reading, heading, ref, held = self.readings[e]
+        if ref is not None:
+            return reading, heading, ref
+        got = None if held else self.reports.get(self.sources[e])
+        return reading, heading, (0.0, 0.0, 0.0, 0.0) if got is None else got[1]
+
+
 def run_robot(config: Config, robot_id: int, connect: list[str], run_id: str,
               *, connect_timeout_s: float = 10.0) -> int:
     """Run one robot process until STOP (exit 0) or the world vanishes (exit 3)."""
     from swarm.transport import Counters, Keys, Node, decoding, zenoh_config
 
-    logic = RobotLogic(config, robot_id)
+    realtime = config.emulator.mode == "realtime"
+    logic = RealtimeLogic(config, robot_id) if realtime else RobotLogic(config, robot_id)
     keys = Keys(run_id)
     inbox: queue.SimpleQueue = queue.SimpleQueue()  # filled by zenoh threads, read here only
     counters = Counters()
@@ -186,22 +295,38 @@ def run_robot(config: Config, robot_id: int, connect: list[str], run_id: str,
         from_world = decoding(inbox.put, counters, senders={m.WORLD}, kinds=(m.Sensor, m.Control))
         node.subscribe(keys.sensor(robot_id), from_world)
         node.subscribe(keys.control(), from_world)
-        for j in sorted(logic.in_neighbors):
+        for j in sorted(logic.inner.in_neighbors if realtime else logic.in_neighbors):
             node.subscribe(keys.report(j), decoding(inbox.put, counters, senders={j},
                                                     kinds=(m.Report,)))
         node.watch_alive(keys.world_alive(), on_world)
         publisher = node.publisher(keys.report(robot_id))
         node.declare_alive(keys.robot_alive(robot_id))  # last: subscribers are in place
         while True:
+            wait = 0.5
+            if realtime and (due := logic.timers.next_due()) is not None:
+                wait = min(wait, max(0.0, due - time.monotonic()))
             try:
-                msg = inbox.get(timeout=0.5)
+                msg = inbox.get(timeout=wait)
             except queue.Empty:
+                msg = None
+            if realtime:
+                logic.due(time.monotonic(), time.time_ns())
+            if msg is None:
                 continue
             if msg is WORLD_GONE:
                 return EXIT_WORLD_GONE
             if isinstance(msg, m.Control):
                 if msg.code == m.STOP:
                     return EXIT_OK
+                continue
+            if realtime:
+                if isinstance(msg, m.Sensor):
+                    report = logic.on_sensor(msg, time.monotonic(), time.time_ns(),
+                                             counters.dropped)
+                    if report is not None:
+                        publisher.put(m.encode(report))
+                else:
+                    logic.on_report(msg, time.monotonic(), time.time_ns())
                 continue
             logic.offer(msg)
             while logic.ready():

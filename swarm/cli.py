@@ -9,7 +9,7 @@ import signal
 import sys
 import time
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 import typer
 
@@ -36,6 +36,13 @@ SetOpt = Annotated[list[str] | None, typer.Option(
 SeedOpt = Annotated[int | None, typer.Option(help="Random seed (overrides run.seed).")]
 OutOpt = Annotated[Path, typer.Option("--out", "-o", help="MCAP log to write.")]
 ProgressOpt = Annotated[bool, typer.Option(help="Show a progress bar on runs over 1 s.")]
+ModeOpt = Annotated[str | None, typer.Option(
+    "--mode", help="lockstep: the world is the clock, deterministic, equal to simulate "
+    "(default; emulator.mode); realtime: ticks paced to the wall clock, robots act on "
+    "arrival, link delays are wall-clock delays.", show_default=False)]
+SpeedOpt = Annotated[float | None, typer.Option(
+    "--speed", help="Realtime only: simulated seconds per wall second (emulator.speed, "
+    "default 1).", show_default=False)]
 DelayOpt = Annotated[float | None, typer.Option(
     "--delay-ms", help="Delay of every link, ms (= --set links.delay_ms=...; applied after "
     "--set).", show_default=False)]
@@ -75,6 +82,12 @@ def _load(config: Path, sets: list[str] | None, seed: int | None = None,
     for w in cfg.warnings:
         typer.echo(f"warning: {w}", err=True)
     return cfg
+
+
+def mode_sets(mode: str | None, speed: float | None) -> list[str]:
+    """--set items for --mode and --speed, when given."""
+    return ([f"emulator.mode={mode}"] if mode is not None else []) + \
+        ([f"emulator.speed={speed!r}"] if speed is not None else [])
 
 
 def _version(value: bool) -> None:
@@ -303,15 +316,20 @@ def run(
     delay_ms: DelayOpt = None,
     jitter_ms: JitterOpt = None,
     loss: LossOpt = None,
+    mode: ModeOpt = None,
+    speed: SpeedOpt = None,
     progress: ProgressOpt = True,
 ) -> None:
     """Run a config as a real swarm: the world plus one OS process per robot over zenoh.
 
-    Same semantics and log as `simulate` (lockstep), plus the transport's counters.
-    Exit code 0 when the run completes, 1 when a robot fails (named in the message),
-    130/143 when interrupted by Ctrl-C/SIGTERM (the log is still finalised).
+    Lockstep (default): same semantics and log as `simulate`, plus the transport's
+    counters. Realtime (--mode realtime): paced to the wall clock; the log records each
+    link's measured one-way latency. Exit code 0 when the run completes, 1 when a robot
+    fails (named in the message), 130/143 when interrupted by Ctrl-C/SIGTERM (the log is
+    still finalised).
     """
-    cfg = _load(config, set_, seed, delay_ms, jitter_ms, loss)
+    cfg = _load(config, list(set_ or []) + mode_sets(mode, speed), seed, delay_ms,
+                jitter_ms, loss)
     _serve(cfg, out, progress, spawn=True)
 
 
@@ -356,3 +374,115 @@ def robot(
     cfg = _load(config, set_, seed)
     code = run_robot(cfg, id_, list(connect), run_id or default_run_id(cfg))
     raise typer.Exit(code)
+
+
+# ----------------------------------------------------------------------------- sweep
+class _CellProgress:
+    """Like _Progress, over a sweep's cells: a rich bar on stderr once it has run 1 s."""
+
+    def __init__(self, enabled: bool):
+        self.enabled, self.start, self.bar, self.task = enabled, time.perf_counter(), None, None
+
+    def __call__(self, done: int, total: int, label: str) -> None:
+        if not self.enabled or (self.bar is None and time.perf_counter() - self.start < 1.0):
+            return
+        if self.bar is None:
+            from rich.console import Console
+            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+            from rich.progress import TimeRemainingColumn
+
+            self.bar = Progress(TextColumn("[bold]sweeping"), BarColumn(), MofNCompleteColumn(),
+                                TextColumn("{task.fields[cell]}"), TimeRemainingColumn(),
+                                console=Console(stderr=True), transient=True)
+            self.task = self.bar.add_task("sweeping", total=total, cell="")
+            self.bar.start()
+        self.bar.update(self.task, completed=done, cell=label)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.stop()
+
+
+@command()
+def sweep(
+    config: ConfigArg,
+    out: Annotated[Path, typer.Option(
+        "--out", "-o", help="CSV to write, one row per (delay, loss, seed) cell: delay_ms, "
+        "loss, seed, engine, final_rms, peak_rms, settling_time_s (empty: never settles), "
+        "links_lost, links_sent, events (warning-level link events), ok.",
+        show_default=False)],
+    delay_ms: Annotated[str | None, typer.Option(
+        "--delay-ms", metavar="LIST", help="Comma-separated delays of every link, ms, each "
+        ">= 0, e.g. 0,50,100,200 (default: the config's links.delay_ms).",
+        show_default=False)] = None,
+    loss: Annotated[str | None, typer.Option(
+        "--loss", metavar="LIST", help="Comma-separated loss probabilities of every link, "
+        "each in [0, 1], e.g. 0,0.1,0.3 (default: the config's links.loss).",
+        show_default=False)] = None,
+    seeds: Annotated[int, typer.Option(
+        min=1, help="Runs per (delay, loss): seeds run.seed, run.seed+1, ..., "
+        "run.seed+N-1 (run.seed after --set).")] = 1,
+    engine: Annotated[Literal["inprocess", "emulator"], typer.Option(
+        help="inprocess: one process, fast; emulator: the world plus one OS process per "
+        "robot over zenoh, like `swarm run`.")] = "inprocess",
+    set_: SetOpt = None,
+    logs: Annotated[Path | None, typer.Option(
+        "--logs", metavar="DIR", help="Keep every cell's MCAP log as "
+        "DIR/d{delay}_l{loss}_s{seed}.mcap (default: logs go to a temporary directory "
+        "that is deleted).", show_default=False)] = None,
+    plot: Annotated[Path | None, typer.Option(
+        "--plot", metavar="PNG", help="Also write a heatmap PNG: x = loss, y = delay, "
+        "mean final RMS over seeds and mean settling time (n/s: some seed never settles).",
+        show_default=False)] = None,
+    progress: Annotated[bool, typer.Option(
+        help="Show a progress bar over the cells on sweeps over 1 s.")] = True,
+) -> None:
+    """Run a config over a grid of link delay x loss (x seeds) and tabulate the outcome.
+
+    Every cell is one run with links.delay_ms and links.loss set for every link (applied
+    after --set; like --delay-ms/--loss of simulate). Prints, per (delay, loss), the mean
+    final RMS over seeds and the mean settling time (RMS < record.settle_threshold; "-"
+    when some seed never settles). Exit code 0 when every run completes, 1 when a run
+    failed (ok = False in the CSV), 130/143 when interrupted (the completed cells are
+    still written to the CSV).
+    """
+    from swarm.sweep import SweepInterrupted, heatmap, parse_values, table, write_csv
+    from swarm.sweep import sweep as run_sweep
+
+    cfg = _load(config, set_)
+    delays = (parse_values(delay_ms, "--delay-ms") if delay_ms is not None
+              else [cfg.links.default.delay_ms])
+    losses = (parse_values(loss, "--loss", high=1.0) if loss is not None
+              else [cfg.links.default.loss])
+    cells = len(delays) * len(losses) * seeds
+    typer.echo(f"sweeping {config.name} on the {engine} engine: {len(delays)} delays x "
+               f"{len(losses)} losses x {seeds} seeds = {cells} runs of "
+               f"{cfg.run.duration_s:g} s", err=True)
+    bar = _CellProgress(progress and sys.stderr.isatty())
+    start = time.perf_counter()
+    try:
+        with StopFlag() as stop:
+            rows = run_sweep(config, delays, losses, seeds, engine, list(set_ or []),
+                             log_dir=logs, progress=bar, stop=lambda: bool(stop))
+    except SweepInterrupted as exc:
+        bar.close()
+        write_csv(exc.rows, out)
+        typer.echo(f"interrupted after {len(exc.rows)} of {cells} runs; wrote {out}", err=True)
+        code = exc.exit_code
+        raise typer.Exit(143 if stop.signum == signal.SIGTERM else code) from None
+    finally:
+        bar.close()
+    wall = time.perf_counter() - start
+    typer.echo(table(rows))
+    typer.echo(f"wrote {write_csv(rows, out)} ({len(rows)} rows, {wall:.1f} s wall)")
+    if logs is not None:
+        typer.echo(f"logs in {logs}")
+    if plot is not None:
+        title = (f"{cfg.name}: {engine} engine, {cfg.run.duration_s:g} s, "
+                 f"{seeds} seed{'s' if seeds > 1 else ''}")
+        typer.echo(f"wrote {heatmap(rows, plot, title, cfg.record.settle_threshold)}")
+    failed = [r for r in rows if not r["ok"]]
+    if failed:
+        typer.echo(f"warning: {len(failed)} of {len(rows)} runs did not complete "
+                   "(ok = False in the CSV)", err=True)
+        raise typer.Exit(1)

@@ -24,6 +24,7 @@ from swarm.reference import KINDS, Constant, Signal, assumption_case, mean_abs_r
 from swarm.topology import REFERENCE, InEdge, bfs_depths
 
 TIMEOUT_POLICIES = ("abort", "hold")
+MODES = ("lockstep", "realtime")
 MAX_ROBOT_ID = 2**15 - 1  # robot ids travel as int16
 MIN_DT_S = 1e-6  # log times are integer nanoseconds
 MAX_TICKS = 1e9
@@ -119,6 +120,8 @@ class RecordSpec:
 class EmulatorSpec:
     barrier_timeout_s: float = 5.0  # wall seconds a robot may miss the barrier
     on_timeout: str = "abort"  # abort | hold
+    mode: str = "lockstep"  # lockstep: the world is the clock; realtime: the wall clock is
+    speed: float = 1.0  # realtime: simulated seconds per wall second
     zenoh: dict[str, Any] = field(default_factory=dict)  # raw zenoh json5 settings
 
 
@@ -489,7 +492,8 @@ def _build(data: dict[str, Any], name: str) -> Config:
                                     "record.settle_threshold"),
     )
     emu_t = c.table(top.get("emulator", {}), "emulator",
-                    {"barrier_timeout_s": 5.0, "on_timeout": "abort", "zenoh": {}}) or {}
+                    {"barrier_timeout_s": 5.0, "on_timeout": "abort", "mode": "lockstep",
+                     "speed": 1.0, "zenoh": {}}) or {}
     zenoh_t = emu_t.get("zenoh", {})
     if not isinstance(zenoh_t, dict):
         c.err("emulator.zenoh", f"found {_show(zenoh_t)}, expected a table of zenoh settings")
@@ -499,6 +503,8 @@ def _build(data: dict[str, Any], name: str) -> Config:
                                      "emulator.barrier_timeout_s"),
         on_timeout=c.choice(emu_t.get("on_timeout", "abort"), "emulator.on_timeout",
                             TIMEOUT_POLICIES),
+        mode=c.choice(emu_t.get("mode", "lockstep"), "emulator.mode", MODES),
+        speed=c.number(emu_t.get("speed", 1.0), "emulator.speed", low=0.0, high=1000.0),
         zenoh=dict(zenoh_t),
     )
 

@@ -158,11 +158,11 @@ class ImpairedLinks:
         return self.command.apply(k, [(o.v, o.omega) for o in outs])
 
     def totals(self) -> dict:
-        return link_counters(self.states, self.command)
+        return link_counters(self.states, self.command.stats)
 
 
-def link_counters(states, command: CommandLinks) -> dict:
+def link_counters(states, command_stats) -> dict:
     """The links' totals for a summary: every in-edge's last LinkState, and the command
-    channels."""
+    channels' ChannelStats."""
     return {"links": channel_totals(s for robot in states for s in robot),
-            "command_links": command.totals()}
+            "command_links": channel_totals(command_stats)}

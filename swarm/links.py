@@ -27,6 +27,7 @@ tick to the next (a Markov chain over the channel's ticks).
 
 from __future__ import annotations
 
+import heapq
 import math
 from dataclasses import dataclass, fields
 
@@ -87,6 +88,7 @@ class Channel:
         self._key = _mix(_mix(_mix(_mix(seed & _M64) ^ kind) ^ (src & _M64)) ^ (dst & _M64))
         self._ge_tick = -1  # the burst chain starts in the good state before tick 0
         self._ge_bad = False
+        self._memo: dict[int, tuple[float, ...]] = {}  # recent fates (realtime asks twice)
 
     def uniform(self, tick: int, slot: int) -> float:
         """The stream's uniform in [0, 1) for (tick, slot)."""
@@ -128,6 +130,14 @@ class Channel:
     def fate(self, tick: int) -> tuple[float, ...]:
         """Delays (s) after which the copies of the message stamped ``tick`` arrive:
         () when it is lost, two values when it is duplicated."""
+        got = self._memo.get(tick)
+        if got is None:
+            got = self._memo[tick] = self._draw(tick)
+            if len(self._memo) > 512:
+                self._memo = {t: f for t, f in self._memo.items() if t > tick - 256}
+        return got
+
+    def _draw(self, tick: int) -> tuple[float, ...]:
         p = self.profile
         if p.burst_p > 0.0:
             self._bad(tick)  # keep the chain stepping on every tick, lost or not
@@ -260,6 +270,32 @@ class RobotLinks:
                      for ch, ms in zip(self.channels, lat, strict=True))
 
 
+class TimerQueue:
+    """Deliveries held back until their due time, on the caller's clock (realtime mode:
+    the receiving process's main loop waits on its inbox until :meth:`next_due`)."""
+
+    def __init__(self):
+        self._heap: list[tuple[float, int, object]] = []
+        self._count = 0  # tie-breaker: equal due times keep their order
+
+    def push(self, due: float, item: object) -> None:
+        heapq.heappush(self._heap, (due, self._count, item))
+        self._count += 1
+
+    def next_due(self) -> float | None:
+        return self._heap[0][0] if self._heap else None
+
+    def pop_due(self, now: float) -> list:
+        """Every item due at or before ``now``, in due order."""
+        out = []
+        while self._heap and self._heap[0][0] <= now:
+            out.append(heapq.heappop(self._heap)[2])
+        return out
+
+    def __len__(self) -> int:
+        return len(self._heap)
+
+
 class LinkEvents:
     """Turns per-tick link states into log events, the same in both engines: a
     neighbour lost (no fresh view for longer than stale_after_s) or back, a robot
@@ -346,8 +382,9 @@ class CommandLinks:
                 del sent[t]
         return out
 
-    def totals(self) -> dict[str, int]:
-        return channel_totals(ch.stats for ch in self.channels)
+    @property
+    def stats(self) -> list[ChannelStats]:
+        return [ch.stats for ch in self.channels]
 
 
 def channel_totals(stats) -> dict[str, int]:

@@ -8,7 +8,8 @@ Topics (log time = publish time = simulated time, ns from t = 0):
                                graph edges, trails; at ``record.scene_rate_hz``
 - ``/log``                     foxglove.Log: events (start, warnings, faults, end)
 - ``/robots/<id>/command``     JSON swarm.Command {v, omega}, plus {applied_v, applied_omega}
-                               (what the world applied) when the command channel is impaired
+                               (what the world applied) when links are impaired or in
+                               realtime mode, and there the command's latency_ms
 - ``/robots/<id>/links``       JSON swarm.Links, when links are impaired: per in-edge
                                (``from``: source ids, -1 the reference) the age of the view
                                in use (s; null: none), sent/delivered/lost/duplicates
@@ -43,7 +44,7 @@ from swarm.geometry import yaw_quaternion
 _NUMBER = {"type": ["number", "null"]}  # null: NaN (a held robot)
 _SCHEMAS = {
     "swarm.Command": {"v": _NUMBER, "omega": _NUMBER, "applied_v": _NUMBER,
-                      "applied_omega": _NUMBER},
+                      "applied_omega": _NUMBER, "latency_ms": _NUMBER},
     "swarm.Links": {k: {"type": "array", "items": _NUMBER} for k in
                     ("from", "age_s", "sent", "delivered", "lost", "duplicates",
                      "latency_ms")},
@@ -110,7 +111,8 @@ class Recorder:
         self._tel = [foxglove.Channel(f"/robots/{i}/telemetry", schema=tel,
                                       message_encoding="json", context=ctx) for i in self.ids]
         links = _json_schema("swarm.Links")
-        self._links = [] if config.links.identity else [
+        plain = config.links.identity and config.emulator.mode == "lockstep"
+        self._links = [] if plain else [
             foxglove.Channel(f"/robots/{i}/links", schema=links, message_encoding="json",
                              context=ctx) for i in self.ids]
         self._sources = [[e.source for e in config.in_edges(i)] for i in self.ids]
@@ -168,8 +170,10 @@ class Recorder:
         # orjson: ~2.5x faster than formatting floats in Python; NaN (a held robot) -> null
         for r, out in enumerate(outputs):
             cmd = {"v": out[0], "omega": out[1]}
-            if applied is not None:
-                cmd["applied_v"], cmd["applied_omega"] = applied[r]
+            if applied is not None:  # (v, omega) or, realtime, (v, omega, latency_ms)
+                cmd["applied_v"], cmd["applied_omega"] = applied[r][:2]
+                if len(applied[r]) > 2:
+                    cmd["latency_ms"] = applied[r][2]
             self._cmd[r].log(dumps(cmd), log_time=ns)
             tel = dict(zip(TELEMETRY_FIELDS, out[4:11], strict=True))
             self._tel[r].log(dumps(tel), log_time=ns)

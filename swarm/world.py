@@ -1,4 +1,4 @@
-"""The world process: ground truth, the lockstep barrier, recording.
+"""The world process: ground truth, the lockstep barrier (or the wall clock), recording.
 
 Tick k (DESIGN.md "Time"): publish every robot's tick-k readings; record tick k-1
 while the robots compute; wait until every robot's tick-k command is in (the barrier);
@@ -8,10 +8,17 @@ logged and handled by ``emulator.on_timeout``: ``abort`` ends the run with an er
 naming it; ``hold`` keeps it at rest (v = omega = 0, telemetry NaN) and goes on, its
 out-neighbours told through the ``held`` flag of their readings; a held robot whose
 liveliness token reappears is waited for again from the next tick.
+
+Realtime (``emulator.mode = "realtime"``): tick k starts at k * dt / speed wall seconds
+after the first; the world publishes the readings, then serves the robots' reports
+until the next tick starts: each passes its robot's command channel (swarm.links, a
+wall-clock delay through a TimerQueue served by this loop), and the world integrates
+with the freshest command delivered by then, holding the last one when none came.
 """
 
 from __future__ import annotations
 
+import queue
 import threading
 import time
 from collections.abc import Callable
@@ -23,7 +30,7 @@ from swarm import messages as m
 from swarm.config import Config
 from swarm.engine import RunResult, link_counters
 from swarm.errors import RunError
-from swarm.links import CommandLinks, LinkEvents
+from swarm.links import COMMAND, Channel, ChannelStats, CommandLinks, LinkEvents, TimerQueue
 from swarm.metrics import rms
 from swarm.recorder import Recorder
 from swarm.transport import Counters, Keys, Node, decoding
@@ -65,6 +72,17 @@ class World:
         self.command_links = CommandLinks(config) if impaired else None
         self.link_events = LinkEvents(config) if impaired else None
         self._links: list[tuple] = [()] * self.n  # each robot's last link states
+        self.realtime = config.emulator.mode == "realtime"
+        if self.realtime:
+            self.period_s = config.run.dt_s / config.emulator.speed
+            self.late_ticks = 0  # ticks that started over half a period late
+            self._reports: queue.SimpleQueue = queue.SimpleQueue()  # (mono, wall_ns, Report)
+            self._timers = TimerQueue()
+            self._cmd_channels = [Channel(config.links.command, config.run.seed, COMMAND, rid,
+                                          -2) for rid in self.ids]
+            self._cmd_stats = [ChannelStats() for _ in self.ids]
+            self._cmd: list[tuple | None] = [None] * self.n  # (tick, v, omega, latency_ms)
+            self.link_events = LinkEvents(config)
         # barrier state, guarded by _lock
         self._lock = threading.Lock()
         self._complete = threading.Event()
@@ -80,6 +98,9 @@ class World:
 
     # --------------------------------------------------------------- zenoh callbacks
     def _on_report(self, cmd: m.Report) -> None:
+        if self.realtime:  # served by the main loop, through the command channel
+            self._reports.put((time.monotonic(), time.time_ns(), cmd))
+            return
         i = self.index[cmd.sender]
         with self._lock:
             if cmd.tick != self._tick or self._got[i]:
@@ -129,24 +150,30 @@ class World:
             for k in range(ticks):
                 if self._stop():
                     raise _Stopped
-                self._open_barrier(k)
+                if self.realtime:
+                    self._start_tick(k)
+                else:
+                    self._open_barrier(k)
                 self._publish_sensors(k)
                 if pending is not None:
                     record, pending = pending, None  # never written twice if interrupted
                     self._record(*record)
-                self._wait_barrier(k, barrier_timeout_s, policy, exited)
+                if self.realtime:
+                    outs, applied = self._serve_tick(k, policy, exited)
+                else:
+                    self._wait_barrier(k, barrier_timeout_s, policy, exited)
+                    outs, applied = list(self._out), None
+                    if self.command_links is not None:
+                        applied = self.command_links.apply(k, [(o.v, o.omega) for o in outs])
+                        for i in self.held:
+                            applied[i] = (0.0, 0.0)
+                links = None if applied is None else [
+                    () if i in self.held else s for i, s in enumerate(self._links)]
                 refs = model.references()
                 errors = model.formation_errors(refs)
                 rms_series[k] = rms(errors)
                 if poses is not None:
                     poses[k] = model.poses[: self.n]
-                outs = list(self._out)
-                applied = links = None
-                if self.command_links is not None:
-                    applied = self.command_links.apply(k, [(o.v, o.omega) for o in outs])
-                    for i in self.held:
-                        applied[i] = (0.0, 0.0)
-                    links = [() if i in self.held else s for i, s in enumerate(self._links)]
                 # counters as of this tick's barrier: the same in every run of a config
                 stats = self.summary_counters() if k % 100 == 0 else None
                 pending = (k, model.poses, refs, outs, errors, rms_series[k], stats, applied,
@@ -180,8 +207,12 @@ class World:
 
     def summary_counters(self) -> dict:
         c = self.counters.snapshot()
-        links = {} if self.command_links is None else link_counters(self._links,
-                                                                     self.command_links)
+        links = {}
+        if self.realtime:
+            links = link_counters(self._links, self._cmd_stats)
+            links["late_ticks"] = self.late_ticks
+        elif self.command_links is not None:
+            links = link_counters(self._links, self.command_links.stats)
         return {
             **links,
             "commands_received": c["decoded"],
@@ -191,6 +222,82 @@ class World:
             "faults": len(self.faults),
             "held_robots": sorted(self.ids[i] for i in self.held),
         }
+
+    # --------------------------------------------------------------- realtime
+    def _start_tick(self, k: int) -> None:
+        """Tick k starts k periods after tick 0 (late ones are counted, not skipped)."""
+        now = time.monotonic()
+        if k == 0:
+            self._t0 = now
+        elif now > self._t0 + (k + 0.5) * self.period_s:
+            self.late_ticks += 1
+        with self._lock:
+            self._tick = k
+
+    def _serve_tick(self, k: int, policy: str, exited) -> tuple[list, list]:
+        """Serve reports and due commands until tick k+1 starts; return what the world
+        records (the latest report of each robot) and applies (its latest command)."""
+        deadline = self._t0 + (k + 1) * self.period_s
+        while True:
+            now = time.monotonic()
+            for item in self._timers.pop_due(now):
+                self._deliver_command(*item, time.time_ns())
+            if now >= deadline:
+                break
+            due = self._timers.next_due()
+            wait = min(deadline, due if due is not None else deadline) - now
+            try:
+                mono, wall, cmd = self._reports.get(timeout=max(wait, 0.0))
+            except queue.Empty:
+                continue
+            self._take_report(mono, wall, cmd)
+        if self._stop():
+            raise _Stopped
+        with self._lock:
+            gone, self._gone = self._gone, set()
+        for i in sorted(gone):
+            if i not in self.held:
+                self._fault(k, i, "lost its liveliness token (process gone)", policy)
+        for rid, code in sorted((exited() if exited else {}).items()):
+            i = self.index[rid]
+            if i not in self._exits_seen:
+                self._exits_seen.add(i)
+                if i not in self.held:
+                    self._fault(k, i, f"process exited with code {code}", policy)
+        outs = [HELD if i in self.held else o for i, o in enumerate(self._out)]
+        applied = [(0.0, 0.0, NAN) if i in self.held or c is None else c[1:]
+                   for i, c in enumerate(self._cmd)]
+        return outs, applied
+
+    def _take_report(self, mono: float, wall_ns: int, cmd: m.Report) -> None:
+        i = self.index[cmd.sender]
+        if cmd.tick > self._tick:  # from the future: a foreign or confused sender
+            self.late_commands += 1
+            return
+        self._out[i] = Output(cmd.v, cmd.omega, cmd.ref_v, cmd.ref_omega, cmd.rho, cmd.phi,
+                              cmd.alpha, cmd.theta_err, cmd.z, cmd.v_bar, cmd.omega_bar)
+        self._robot_drops[i] = cmd.dropped
+        self._links[i] = cmd.links
+        st = self._cmd_stats[i]
+        st.sent += 1
+        delays = self._cmd_channels[i].fate(cmd.tick)
+        if not delays:
+            st.lost += 1
+        for n, d in enumerate(delays):
+            item = (i, cmd.tick, cmd.v, cmd.omega, cmd.stamp_ns, n == 0)
+            if d == 0.0:
+                self._deliver_command(*item, wall_ns)
+            else:
+                self._timers.push(mono + d, item)
+
+    def _deliver_command(self, i: int, tick: int, v: float, omega: float, stamp_ns: int,
+                         first: bool, wall_ns: int) -> None:
+        st = self._cmd_stats[i]
+        st.delivered += first
+        st.duplicates += not first
+        held = self._cmd[i]
+        if held is None or held[0] < tick:
+            self._cmd[i] = (tick, v, omega, (wall_ns - stamp_ns) / 1e6)
 
     # --------------------------------------------------------------- helpers
     def _open_barrier(self, k: int) -> None:
@@ -223,13 +330,14 @@ class World:
         rx, ry, rh = rel.real.tolist(), rel.imag.tolist(), rel_heading.tolist()
         heading = heading.tolist()
         held = self.held | self._rejoining
+        stamp = time.time_ns() if self.realtime else 0  # lockstep logs stay deterministic
         for i, (start, end) in enumerate(self._spans):
             readings = tuple(
                 m.Reading(self._src_ids[e], rx[e], ry[e], rh[e], self._src_index[e] in held)
                 for e in range(start, end))
             leader = i == self._leader
             msg = m.Sensor(k, self.ids[i], heading[i], v_d if leader else NAN,
-                           w_d if leader else NAN, readings)
+                           w_d if leader else NAN, readings, stamp)
             self._sensor_pub[i].put(m.encode(msg))
 
     def _wait_barrier(self, k, timeout_s, policy, exited) -> None:

@@ -1,0 +1,335 @@
+"""Parameter sweeps over link delay x loss (x seeds): one run per cell, a CSV, a heatmap.
+
+    from swarm.sweep import sweep, write_csv, heatmap
+
+    rows = sweep("configs/hexagon_tracking.toml", [0, 50, 100], [0, 0.1, 0.3], seeds=3,
+                 engine="inprocess", sets=["run.duration_s=20"])
+    write_csv(rows, "results.csv")
+    heatmap(rows, "heatmap.png", "hexagon_tracking.toml, inprocess engine")
+
+Each cell is one :func:`swarm.testing.run_swarm` run with ``links.delay_ms`` and
+``links.loss`` set for every link (like ``--delay-ms``/``--loss`` of simulate and run:
+applied after ``sets``; a ``[[links.overrides]]`` entry that sets its own delay or loss
+keeps it). ``seeds = N`` runs each (delay, loss) with run.seed, run.seed + 1, ...,
+run.seed + N - 1, where run.seed is the config's after ``sets``.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import re
+import shutil
+import tempfile
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from swarm.config import link_sets, load_config
+from swarm.errors import ConfigError
+
+COLUMNS = ("delay_ms", "loss", "seed", "engine", "final_rms", "peak_rms", "settling_time_s",
+           "links_lost", "links_sent", "events", "ok")
+
+# The warning-level events of swarm.links.LinkEvents: "robot 3: lost robot 2 (...)" and
+# "robot 3: stopped, every in-neighbour lost". Config warnings, faults and "interrupted"
+# are warnings too but not link events.
+LINK_EVENT = re.compile(r"^robot \d+: (lost |stopped, )")
+
+Progress = Callable[[int, int, str], None]
+
+
+class SweepInterrupted(Exception):
+    """Ctrl-C or SIGTERM during a sweep; ``rows`` holds the cells completed before it."""
+
+    def __init__(self, rows: list[dict], exit_code: int):
+        self.rows, self.exit_code = rows, exit_code
+        super().__init__(f"interrupted after {len(rows)} cells")
+
+
+# ----------------------------------------------------------------------------- parsing
+def parse_values(text: str, option: str, *, low: float = 0.0,
+                 high: float | None = None) -> list[float]:
+    """A strict comma-separated list of numbers for ``option``, e.g. ``"0,50,100"``.
+
+    Every item must be a finite number in [low, high]; empty items and repeated values
+    are errors. Raises ConfigError naming the option and every bad item.
+    """
+    values: list[float] = []
+    problems = []
+    for item in text.split(","):
+        s = item.strip()
+        if not s:
+            problems.append(f"{option} {text!r}: empty item, expected a comma-separated list "
+                            "of numbers like 0,50,100")
+            continue
+        try:
+            v = float(s)
+        except ValueError:
+            problems.append(f"{option}: {s!r} is not a number (expected a comma-separated "
+                            "list of numbers like 0,50,100)")
+            continue
+        problem = _check(v, s, option, low, high, values)
+        if problem:
+            problems.append(problem)
+        else:
+            values.append(v)
+    if problems:
+        raise ConfigError(problems)
+    return values
+
+
+def check_values(values: Sequence[float], option: str, *, low: float = 0.0,
+                 high: float | None = None) -> list[float]:
+    """:func:`parse_values` for numbers already parsed (callers of :func:`sweep`)."""
+    out: list[float] = []
+    problems = []
+    for v in values:
+        problem = _check(float(v), _num(v), option, low, high, out)
+        if problem:
+            problems.append(problem)
+        else:
+            out.append(float(v))
+    if not values:
+        problems.append(f"{option}: no values, expected at least one")
+    if problems:
+        raise ConfigError(problems)
+    return out
+
+
+def _check(v: float, text: str, option: str, low: float, high: float | None,
+           seen: list[float]) -> str | None:
+    if not math.isfinite(v) or v < low or (high is not None and v > high):
+        bounds = f"in [{low:g}, {high:g}]" if high is not None else f">= {low:g}"
+        return f"{option}: {text!r} is out of range, expected a number {bounds}"
+    if v in seen:
+        return f"{option}: {text!r} is listed twice"
+    return None
+
+
+def _num(x: float) -> str:
+    """Shortest text of a number for file names and labels: 50.0 -> "50", 0.1 -> "0.1"."""
+    s = repr(float(x))
+    return s[:-2] if s.endswith(".0") else s
+
+
+def log_name(delay_ms: float, loss: float, seed: int) -> str:
+    """The file name of a cell's kept log: d{delay}_l{loss}_s{seed}.mcap."""
+    return f"d{_num(delay_ms)}_l{_num(loss)}_s{seed}.mcap"
+
+
+# ----------------------------------------------------------------------------- the sweep
+def sweep(config_path: str | Path, delays_ms: Sequence[float], losses: Sequence[float],
+          seeds: int = 1, engine: str = "inprocess", sets: Sequence[str] = (),
+          log_dir: str | Path | None = None, progress: Progress | None = None,
+          stop: Callable[[], bool] | None = None) -> list[dict]:
+    """Run every (delay, loss, seed) cell of ``config_path`` and return one row per cell.
+
+    Rows (dicts with :data:`COLUMNS`) come in order delay, loss, seed. Every cell's
+    config is validated before the first run, so a bad ``--set`` fails at once (raises
+    ConfigError). Each run's log goes to a temporary directory deleted at the end, or,
+    with ``log_dir``, is kept as ``log_dir/d{delay}_l{loss}_s{seed}.mcap``.
+
+    ``progress(done, total, label)`` is called before each cell (label names it) and
+    once at the end (done == total). ``stop()`` is checked between cells; when it is
+    true, or a cell was interrupted by a signal (emulator), or on KeyboardInterrupt,
+    :class:`SweepInterrupted` is raised carrying the rows completed so far.
+    """
+    from swarm.testing import run_swarm
+
+    if seeds < 1:
+        raise ConfigError([f"--seeds: found {seeds}, expected at least 1"])
+    delays_ms = check_values(delays_ms, "--delay-ms")
+    losses = check_values(losses, "--loss", high=1.0)
+    base = load_config(config_path, list(sets))
+    cells = [(d, lo, base.run.seed + s)
+             for d in delays_ms for lo in losses for s in range(seeds)]
+    configs = [load_config(config_path, [*sets, *link_sets(d, None, lo), f"run.seed={s}"])
+               for d, lo, s in cells]
+    total = len(cells)
+    rows: list[dict] = []
+    keep = Path(log_dir) if log_dir is not None else None
+    if keep is not None:
+        keep.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="swarm-sweep-") as tmp:
+        for k, ((delay, loss, seed), cfg) in enumerate(zip(cells, configs, strict=True)):
+            if stop is not None and stop():
+                raise SweepInterrupted(rows, 130)
+            if progress is not None:
+                progress(k, total, f"delay {_num(delay)} ms, loss {_num(loss)}, seed {seed}")
+            where = Path(tmp) / f"cell{k}"
+            try:
+                result = run_swarm(cfg, engine=engine, log_dir=where)
+            except KeyboardInterrupt:
+                raise SweepInterrupted(rows, 130) from None
+            if result.exit_code in (130, 143):
+                raise SweepInterrupted(rows, result.exit_code)
+            rows.append(_row(result, delay, loss, seed, engine))
+            if keep is not None:
+                shutil.move(result.log_path, keep / log_name(delay, loss, seed))
+            shutil.rmtree(where, ignore_errors=True)
+    if progress is not None:
+        progress(total, total, "done")
+    return rows
+
+
+def _row(result, delay: float, loss: float, seed: int, engine: str) -> dict:
+    run = result.run
+    ran = run is not None and len(run.rms) > 0
+    links = result.counters.get("links", {})
+    return {
+        "delay_ms": delay,
+        "loss": loss,
+        "seed": seed,
+        "engine": engine,
+        "final_rms": result.final_rms if ran else None,
+        "peak_rms": result.peak_rms if ran else None,
+        "settling_time_s": result.settling_time() if ran else None,
+        "links_lost": int(links.get("lost", 0)),
+        "links_sent": int(links.get("sent", 0)),
+        "events": sum(1 for e in result.events
+                      if e.level == "warning" and LINK_EVENT.search(e.message)),
+        "ok": result.ok,
+    }
+
+
+# ----------------------------------------------------------------------------- output
+def write_csv(rows: Sequence[dict], path: str | Path) -> Path:
+    """Write ``rows`` with a header of :data:`COLUMNS`; None is an empty field (a run
+    that never settles, or a failed run's metrics); ok is True/False."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(COLUMNS)
+        for row in rows:
+            w.writerow(["" if row[c] is None else repr(row[c]) if isinstance(row[c], float)
+                        else row[c] for c in COLUMNS])
+    return path
+
+
+def summarize(rows: Sequence[dict]) -> list[dict]:
+    """One entry per (delay, loss), in order of first appearance: ``runs``, ``ok`` (runs
+    that completed), ``final_rms`` (mean over the completed runs; None if none did),
+    ``settling_time_s`` (mean; None if any completed run never settles, or none
+    completed), ``lost_fraction`` (links lost / sent over every run)."""
+    groups: dict[tuple[float, float], list[dict]] = {}
+    for row in rows:
+        groups.setdefault((row["delay_ms"], row["loss"]), []).append(row)
+    out = []
+    for (delay, loss), group in groups.items():
+        good = [r for r in group if r["ok"]]
+        settle = [r["settling_time_s"] for r in good]
+        sent = sum(r["links_sent"] for r in group)
+        out.append({
+            "delay_ms": delay, "loss": loss, "runs": len(group), "ok": len(good),
+            "final_rms": sum(r["final_rms"] for r in good) / len(good) if good else None,
+            "settling_time_s": (sum(settle) / len(settle)
+                                if good and None not in settle else None),
+            "lost_fraction": sum(r["links_lost"] for r in group) / sent if sent else 0.0,
+        })
+    return out
+
+
+def table(rows: Sequence[dict]) -> str:
+    """The summary as aligned text, one line per (delay, loss)."""
+    head = ("delay_ms", "loss", "runs ok", "mean final RMS (m)", "mean settling (s)",
+            "links lost")
+    lines = []
+    for s in summarize(rows):
+        lines.append((_num(s["delay_ms"]), _num(s["loss"]), f"{s['ok']}/{s['runs']}",
+                      "failed" if s["final_rms"] is None else f"{s['final_rms']:.4g}",
+                      "-" if s["settling_time_s"] is None else f"{s['settling_time_s']:.4g}",
+                      f"{100 * s['lost_fraction']:.1f}%"))
+    widths = [max(len(h), *(len(x[i]) for x in lines)) for i, h in enumerate(head)]
+    fmt = lambda cells: "  ".join(c.rjust(w) for c, w in zip(cells, widths, strict=True))  # noqa: E731
+    return "\n".join([fmt(head), *(fmt(x) for x in lines)])
+
+
+def heatmap_figure(rows: Sequence[dict], title: str, threshold: float | None = None):
+    """The two-panel figure of :func:`heatmap` (a matplotlib Figure; close it)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+    from matplotlib.colors import LogNorm, Normalize
+    from matplotlib.patches import Rectangle
+
+    stats = summarize(rows)
+    delays = sorted({s["delay_ms"] for s in stats})
+    losses = sorted({s["loss"] for s in stats})
+    at = {(s["delay_ms"], s["loss"]): s for s in stats}
+    shape = (len(delays), len(losses))
+    rms = np.full(shape, np.nan)
+    settle = np.full(shape, np.nan)
+    for (d, lo), s in at.items():
+        i, j = delays.index(d), losses.index(lo)
+        if s["final_rms"] is not None:
+            rms[i, j] = s["final_rms"]
+        if s["settling_time_s"] is not None:
+            settle[i, j] = s["settling_time_s"]
+
+    width = min(24.0, max(11.0, 2 * (1.1 * len(losses) + 2.5)))
+    height = min(16.0, max(4.5, 0.7 * len(delays) + 2.5))
+    fig, (ax_rms, ax_set) = plt.subplots(1, 2, figsize=(width, height), constrained_layout=True)
+    finite = rms[np.isfinite(rms)]
+    lo_v, hi_v = (finite.min(), finite.max()) if finite.size else (0.0, 1.0)
+    if lo_v > 0 and hi_v / lo_v > 10:
+        rms_norm = LogNorm(lo_v, hi_v)
+    else:
+        rms_norm = Normalize(lo_v, hi_v if hi_v > lo_v else lo_v + 1e-12)
+    done = settle[np.isfinite(settle)]
+    s_lo, s_hi = (done.min(), done.max()) if done.size else (0.0, 1.0)
+    set_norm = Normalize(s_lo, s_hi if s_hi > s_lo else s_lo + 1e-12)
+    label = "mean settling time (s" + (f", RMS < {threshold:g} m" if threshold else "") + ")"
+    panels = ((ax_rms, rms, rms_norm, "mean final RMS (m)", "Final formation RMS error"),
+              (ax_set, settle, set_norm, label, "Settling time"))
+    for ax, values, norm, cbar_label, name in panels:
+        cmap = plt.get_cmap("viridis").with_extremes(bad="0.85")
+        image = ax.imshow(np.ma.masked_invalid(values), origin="lower", cmap=cmap, norm=norm,
+                          aspect="auto")
+        if np.isfinite(values).any():
+            fig.colorbar(image, ax=ax, label=cbar_label)
+        for i, d in enumerate(delays):
+            for j, lo in enumerate(losses):
+                s = at.get((d, lo))
+                v = values[i, j]
+                if np.isfinite(v):
+                    r, g, b, _ = cmap(norm(v))
+                    dark = 0.299 * r + 0.587 * g + 0.114 * b < 0.5
+                    ax.text(j, i, f"{v:.3g}", ha="center", va="center", fontsize=9,
+                            color="white" if dark else "black")
+                    continue
+                failed = s is None or s["ok"] == 0
+                ax.add_patch(Rectangle((j - 0.5, i - 0.5), 1, 1, facecolor="0.85",
+                                       edgecolor="0.55", hatch="" if failed else "//",
+                                       lw=0))
+                ax.text(j, i, "failed" if failed else "n/s", ha="center", va="center",
+                        fontsize=9, color="0.2",
+                        bbox={"facecolor": "0.85", "edgecolor": "none", "pad": 1})
+        ax.set_xticks(range(len(losses)), [_num(x) for x in losses])
+        ax.set_yticks(range(len(delays)), [_num(x) for x in delays])
+        ax.set_xlabel("loss probability (every link)")
+        ax.set_ylabel("delay (ms, every link)")
+        ax.set_title(name + (" (mean over seeds)" if any(s["runs"] > 1 for s in stats)
+                             else ""))
+    if np.isnan(settle).all() and np.isfinite(rms).any():
+        ax_set.set_title("Settling time: no cell settles")
+    fig.suptitle(title)
+    return fig
+
+
+def heatmap(rows: Sequence[dict], path: str | Path, title: str,
+            threshold: float | None = None) -> Path:
+    """Write a PNG of two heatmaps, x = loss, y = delay: the mean final RMS over seeds
+    (log colour scale when it spans more than 10x) and the mean settling time (cells
+    where some seed never settles are hatched grey, "n/s"; cells with no completed run
+    read "failed"). Every cell is annotated with its value."""
+    import matplotlib.pyplot as plt
+
+    fig = heatmap_figure(rows, title, threshold)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
