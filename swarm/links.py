@@ -165,13 +165,20 @@ class ChannelStats:
         return self.sent - self.delivered - self.lost
 
 
+def ticks_of(delay_s: float, dt_s: float) -> int:
+    """A delay in whole ticks: nearest, halves rounded up whatever the float error
+    (25 ms at dt = 10 ms is 3 ticks, 15 ms is 2)."""
+    return math.floor(delay_s / dt_s + 0.5 + 1e-9)
+
+
 class LockstepChannel:
     """The receiving end of one channel in lockstep: delays are whole ticks.
 
     Call :meth:`advance` once per tick, in increasing order (gaps allowed): it sends the
     view stamped with that tick through the channel and returns the freshest view
     delivered so far (its tick, or None before the first arrival). A delay of d seconds
-    is round(d / dt) ticks; 0 means "this tick", the undelayed lockstep.
+    is d / dt rounded to the nearest whole tick (halves up, see :func:`ticks_of`); 0
+    means "this tick", the undelayed lockstep.
     """
 
     def __init__(self, channel: Channel, dt_s: float):
@@ -188,7 +195,7 @@ class LockstepChannel:
         if not delays:
             st.lost += 1
         for n, d in enumerate(delays):
-            self._pending.append((tick + round(d / self.dt_s), tick, n == 0))
+            self._pending.append((tick + ticks_of(d, self.dt_s), tick, n == 0))
         if self._pending:
             keep = []
             for arrival, view, first in self._pending:

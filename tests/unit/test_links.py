@@ -478,3 +478,11 @@ def test_view_reading_quarter_turn():
     ox, oy, orel = view_reading(1.0, 0.0, 0.0, math.pi / 2, 0.0)
     assert ox == pytest.approx(0.0, abs=1e-15) and oy == pytest.approx(1.0)
     assert orel == pytest.approx(math.pi / 2)
+
+
+def test_delays_round_to_the_nearest_tick_halves_up() -> None:
+    from swarm.links import ticks_of
+
+    # 25 ms / 10 ms is 2.5000000000000004 and 15 ms / 10 ms 1.4999999999999998 in floats
+    assert [ticks_of(ms / 1000, 0.01) for ms in (0, 4.9, 5, 15, 25, 50, 54.9)] == \
+        [0, 0, 1, 2, 3, 5, 5]

@@ -1,0 +1,119 @@
+"""The link model through real robot processes and real zenoh sessions on loopback.
+
+Lockstep: every impairment at once, and `swarm run` still equals `swarm simulate`
+(poses, link counters, link events). Realtime: the world keeps to the wall clock and
+the log records measured one-way latencies and loss rates that match the config.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swarm.config import apply_overrides, config_from_dict, load_config
+from swarm.engine import simulate
+from swarm.launcher import serve
+from swarm.links import LinkProfile
+from swarm.logfile import iter_json, read_info
+from swarm.recorder import Recorder
+from swarm.scenarios import random_tree
+from swarm.testing import read_events
+
+ROOT = Path(__file__).resolve().parents[2]
+TRACKING = ROOT / "configs" / "hexagon_tracking.toml"
+EVERYTHING = ["links.delay_ms=40", "links.jitter_ms=30", "links.jitter_dist=normal",
+              "links.loss=0.1", "links.burst_p=0.03", "links.burst_r=0.3",
+              "links.duplicate=0.05", "links.reorder=0.1", "links.stale_after_s=0.08",
+              "links.command.loss=0.2", "links.command.delay_ms=20",
+              "links.command.jitter_ms=10", "links.command.duplicate=0.1"]
+
+
+def link_events(path: Path) -> list[tuple[float, str]]:
+    return [(e.t_s, e.message) for e in read_events(path) if e.message.startswith("robot ")]
+
+
+@pytest.mark.parametrize("case", ["hexagon", "tree20"])
+def test_run_equals_simulate_under_every_impairment(case: str, tmp_path: Path) -> None:
+    if case == "hexagon":
+        cfg = load_config(TRACKING, ["run.duration_s=3", *EVERYTHING])
+    else:
+        data = apply_overrides(random_tree(20, seed=7), ["run.duration_s=2", *EVERYTHING],
+                               "tree20")
+        cfg = config_from_dict(data, "tree20")
+    ref = simulate(cfg, keep_poses=True)
+    out = serve(cfg, tmp_path / "run.mcap", spawn=True, keep_poses=True)
+    assert out.exit_code == 0, out.error
+    assert out.result.poses.shape == ref.poses.shape
+    assert np.abs(out.result.poses - ref.poses).max() <= 1e-9
+    for key in ("links", "command_links"):
+        got, want = out.result.counters[key], ref.counters[key]
+        assert got == want
+        assert got["sent"] == got["delivered"] + got["lost"] + got["in_flight"]
+        assert got["lost"] > 0 and got["duplicates"] > 0
+    # the same link events, at the same simulated times, as an in-process log
+    with Recorder(tmp_path / "sim.mcap", cfg, engine="inprocess") as rec:
+        rec.close(simulate(cfg, rec).summary())
+    events = link_events(tmp_path / "run.mcap")
+    assert events and events == link_events(tmp_path / "sim.mcap")
+
+
+def realtime_run(tmp_path: Path, sets: list[str]):
+    cfg = load_config(TRACKING, ["run.duration_s=1.5", "emulator.mode=realtime", *sets])
+    start = time.monotonic()
+    out = serve(cfg, tmp_path / "rt.mcap", spawn=True)
+    wall = time.monotonic() - start
+    assert out.exit_code == 0, out.error
+    assert read_info(tmp_path / "rt.mcap").topics["/formation/error"] == cfg.run.ticks
+    return cfg, out, wall
+
+
+def latencies(path: Path) -> tuple[list[float], list[float]]:
+    """Measured latencies (ms) of the in-edges (from /robots/*/links) and of the
+    command channels (from /robots/*/command)."""
+    links, commands = [], []
+    for topic, _, d in iter_json(path, [f"/robots/{i}/{t}" for i in range(6)
+                                        for t in ("links", "command")]):
+        if topic.endswith("/links"):
+            links += [v for v in d["latency_ms"] if v is not None and not math.isnan(v)]
+        elif d.get("latency_ms") is not None:
+            commands.append(d["latency_ms"])
+    return links, commands
+
+
+def test_realtime_delays_show_in_the_measured_latency(tmp_path: Path) -> None:
+    cfg, out, wall = realtime_run(tmp_path, ["links.delay_ms=100",
+                                             "links.command.delay_ms=100"])
+    assert wall >= cfg.run.duration_s  # paced: never faster than the wall clock at speed 1
+    links, commands = latencies(tmp_path / "rt.mcap")
+    assert len(links) > 6 * 100 and len(commands) > 6 * 100
+    assert min(links) >= 100.0 and min(commands) >= 100.0
+    # without a configured delay the measured latency is the transport's alone
+    _, _, _ = realtime_run(tmp_path, [])
+    bare_links, bare_commands = latencies(tmp_path / "rt.mcap")
+    assert np.median(bare_links) < 100.0 and np.median(bare_commands) < 100.0
+
+
+def test_realtime_loss_rates_match_the_config(tmp_path: Path) -> None:
+    loss, cmd_loss = 0.3, 0.2
+    _, out, _ = realtime_run(tmp_path, [f"links.loss={loss}", f"links.command.loss={cmd_loss}",
+                                        "links.burst_p=0.02", "links.burst_r=0.5"])
+    expected = LinkProfile(loss=loss, burst_p=0.02, burst_r=0.5).mean_loss()
+    for key, p in (("links", expected), ("command_links", cmd_loss)):
+        c = out.result.counters[key]
+        n = c["delivered"] + c["lost"]
+        # binomial standard error sqrt(p(1-p)/n); bursts correlate losses, so allow 6 sigma
+        assert n > 500
+        assert abs(c["lost"] / n - p) < 6 * math.sqrt(p * (1 - p) / n), c
+    # a lost command leaves the last one held: applied values repeat earlier commands
+    seen: dict[str, set] = {}
+    held = 0
+    for topic, _, d in iter_json(tmp_path / "rt.mcap", ["/robots/3/command"]):
+        seen.setdefault(topic, set()).add(d["v"])
+        if d["applied_v"] != d["v"]:
+            held += 1
+            assert d["applied_v"] in seen[topic] or d["applied_v"] == 0.0
+    assert held > 0
