@@ -388,8 +388,13 @@ class _CellProgress:
             return
         if self.bar is None:
             from rich.console import Console
-            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
-            from rich.progress import TimeRemainingColumn
+            from rich.progress import (
+                BarColumn,
+                MofNCompleteColumn,
+                Progress,
+                TextColumn,
+                TimeRemainingColumn,
+            )
 
             self.bar = Progress(TextColumn("[bold]sweeping"), BarColumn(), MofNCompleteColumn(),
                                 TextColumn("{task.fields[cell]}"), TimeRemainingColumn(),
@@ -427,9 +432,9 @@ def sweep(
         "robot over zenoh, like `swarm run`.")] = "inprocess",
     set_: SetOpt = None,
     logs: Annotated[Path | None, typer.Option(
-        "--logs", metavar="DIR", help="Keep every cell's MCAP log as "
-        "DIR/d{delay}_l{loss}_s{seed}.mcap (default: logs go to a temporary directory "
-        "that is deleted).", show_default=False)] = None,
+        "--logs", metavar="DIR", help="Keep every cell's MCAP log in DIR, named like "
+        "d50_l0.1_s0.mcap for delay 50 ms, loss 0.1, seed 0 (default: the logs go to a "
+        "temporary directory that is deleted).", show_default=False)] = None,
     plot: Annotated[Path | None, typer.Option(
         "--plot", metavar="PNG", help="Also write a heatmap PNG: x = loss, y = delay, "
         "mean final RMS over seeds and mean settling time (n/s: some seed never settles).",
@@ -437,14 +442,14 @@ def sweep(
     progress: Annotated[bool, typer.Option(
         help="Show a progress bar over the cells on sweeps over 1 s.")] = True,
 ) -> None:
-    """Run a config over a grid of link delay x loss (x seeds) and tabulate the outcome.
+    """Run a config over a grid of link delay x loss (x seeds) and tabulate it.
 
-    Every cell is one run with links.delay_ms and links.loss set for every link (applied
-    after --set; like --delay-ms/--loss of simulate). Prints, per (delay, loss), the mean
-    final RMS over seeds and the mean settling time (RMS < record.settle_threshold; "-"
-    when some seed never settles). Exit code 0 when every run completes, 1 when a run
-    failed (ok = False in the CSV), 130/143 when interrupted (the completed cells are
-    still written to the CSV).
+    Every cell is one run with links.delay_ms and links.loss set for every
+    link (applied after --set, like --delay-ms/--loss of simulate). Prints, per
+    (delay, loss), the mean final RMS over seeds and the mean settling time
+    (RMS < record.settle_threshold; "-" when some seed never settles).
+    Exit code 0 when every run completes, 1 when a run failed (ok = False in
+    the CSV), 130/143 when interrupted (the cells done are still written).
     """
     from swarm.sweep import SweepInterrupted, heatmap, parse_values, table, write_csv
     from swarm.sweep import sweep as run_sweep
@@ -455,9 +460,14 @@ def sweep(
     losses = (parse_values(loss, "--loss", high=1.0) if loss is not None
               else [cfg.links.default.loss])
     cells = len(delays) * len(losses) * seeds
-    typer.echo(f"sweeping {config.name} on the {engine} engine: {len(delays)} delays x "
-               f"{len(losses)} losses x {seeds} seeds = {cells} runs of "
-               f"{cfg.run.duration_s:g} s", err=True)
+
+    def many(n: int, one: str, more: str) -> str:
+        return f"{n} {one if n == 1 else more}"
+
+    typer.echo(f"sweeping {config.name} on the {engine} engine: "
+               f"{many(len(delays), 'delay', 'delays')} x {many(len(losses), 'loss', 'losses')}"
+               f" x {many(seeds, 'seed', 'seeds')} = {many(cells, 'run', 'runs')} of "
+               f"{cfg.run.duration_s:g} s simulated", err=True)
     bar = _CellProgress(progress and sys.stderr.isatty())
     start = time.perf_counter()
     try:

@@ -59,8 +59,8 @@ def parse_values(text: str, option: str, *, low: float = 0.0,
     for item in text.split(","):
         s = item.strip()
         if not s:
-            problems.append(f"{option} {text!r}: empty item, expected a comma-separated list "
-                            "of numbers like 0,50,100")
+            problems.append(f"{option}: {text!r} has an empty item, expected a comma-separated "
+                            "list of numbers like 0,50,100")
             continue
         try:
             v = float(s)
