@@ -376,9 +376,15 @@ class CommandLinks:
         self.channels = [LockstepChannel(Channel(profile, config.run.seed, COMMAND, rid, -2),
                                          dt) for rid in config.ids]
         self._sent: list[dict[int, tuple[float, float]]] = [{} for _ in config.ids]
+        self.identity = profile.identity
 
     def apply(self, tick: int, commands) -> list[tuple[float, float]]:
         """Send tick ``tick``'s (v, omega) per robot; return what the world applies."""
+        if self.identity:  # every command arrives at once: count it, pass it through
+            for ch in self.channels:
+                ch.stats.sent += 1
+                ch.stats.delivered += 1
+            return list(commands)
         out = []
         for ch, sent, cmd in zip(self.channels, self._sent, commands, strict=True):
             sent[tick] = cmd
