@@ -128,6 +128,29 @@ def validate(config: ConfigArg, set_: SetOpt = None) -> None:
                f"lambda2 {cfg.controller.lambda2:g}")
     typer.echo(f"  run         {cfg.run.ticks} ticks of {cfg.run.dt_s:g} s "
                f"({cfg.run.duration_s:g} s simulated), seed {cfg.run.seed}")
+    typer.echo(f"  links       {_describe_links(cfg.links)}")
+    typer.echo(f"  emulator    {cfg.emulator.mode}"
+               + (f" at speed {cfg.emulator.speed:g}" if cfg.emulator.mode == "realtime" else "")
+               + f", on_timeout {cfg.emulator.on_timeout}")
+
+
+def _describe_links(links) -> str:
+    """One line: the non-default parameters of the default, command and override links."""
+    from swarm.links import LinkProfile
+
+    def brief(p: LinkProfile) -> str:
+        base = LinkProfile()
+        parts = [f"{k} {getattr(p, k):g}" if isinstance(getattr(p, k), float)
+                 else f"{k} {getattr(p, k)}"
+                 for k in p.__dataclass_fields__ if getattr(p, k) != getattr(base, k)]
+        return ", ".join(parts) or "unimpaired"
+
+    if links.identity:
+        return "unimpaired (every message delivered at once)"
+    text = f"every edge: {brief(links.default)}; command: {brief(links.command)}"
+    if links.overrides:
+        text += f"; {len(links.overrides)} override(s)"
+    return text + f"; stale after {links.stale_after_s:g} s"
 
 
 class _Progress:

@@ -114,6 +114,27 @@ def test_validate_applies_set() -> None:
     assert "controller  tracking," in result.stdout
 
 
+def test_validate_describes_links_and_mode() -> None:
+    plain = invoke("validate", TRACKING)
+    assert "links       unimpaired" in plain.stdout
+    assert "emulator    lockstep, on_timeout abort" in plain.stdout
+    result = invoke("validate", TRACKING, "--set", "links.delay_ms=50", "--set",
+                    "links.command.loss=0.1", "--set", "emulator.mode=realtime", "--set",
+                    "emulator.speed=2")
+    assert result.exit_code == 0, result.output
+    assert ("links       every edge: delay_ms 50; command: loss 0.1; stale after 1 s"
+            in result.stdout)
+    assert "emulator    realtime at speed 2" in result.stdout
+
+
+def test_simulate_link_shortcuts_apply_after_set(tmp_path: Path) -> None:
+    result = invoke("simulate", TRACKING, "-o", str(tmp_path / "a.mcap"), "--set",
+                    "run.duration_s=1", "--set", "links.loss=0.9", "--loss", "1",
+                    "--delay-ms", "20")
+    assert result.exit_code == 0, result.output
+    assert "links: {'sent': 600, 'delivered': 0, 'lost': 600" in result.stdout
+
+
 def test_validate_prints_the_gain_warning_and_succeeds() -> None:
     result = invoke("validate", TRACKING, "--set", "controller.k1=1.5")
     assert result.exit_code == 0
