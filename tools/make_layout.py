@@ -3,8 +3,9 @@
     python tools/make_layout.py --robots 0 1 2 3 4 5 --out docs/swarm_layout.json
 
 Panels: a 3D view of /scene in the world frame, the formation RMS, every robot's
-position error, the controller telemetry (rho, alpha, z) of each robot, commands and
-the /log events. Built with foxglove-sdk's layout types so the JSON follows Foxglove's
+position error, the controller telemetry (rho, alpha, z) of each robot, commands, the
+age of each robot's view of its first in-edge (impaired links; empty otherwise) and the
+/log events. Built with foxglove-sdk's layout types so the JSON follows Foxglove's
 own format.
 """
 
@@ -35,10 +36,15 @@ def build(robots: list[int]) -> L.Layout:
     commands = L.PlotPanel(title="Commands v (m/s), omega (rad/s)", config=L.PlotConfig(
         paths=[series(f"/robots/{r}/command.{f}", f"{f} {r}")
                for r in robots for f in ("v", "omega")], show_legend=False))
+    links = L.PlotPanel(title="Links: age of the view in use (s), first in-edge",
+                        config=L.PlotConfig(paths=[series(f"/robots/{r}/links.age_s[0]",
+                                                          f"robot {r}") for r in robots],
+                                            show_legend=True))
     log = L.LogPanel(title="Events")
     right = L.SplitContainer(direction="column", items=[
         L.SplitItem(content=rms), L.SplitItem(content=errors),
-        L.SplitItem(content=telemetry), L.SplitItem(content=commands)])
+        L.SplitItem(content=telemetry), L.SplitItem(content=commands),
+        L.SplitItem(content=links)])
     left = L.SplitContainer(direction="column", items=[
         L.SplitItem(proportion=3, content=three_d), L.SplitItem(proportion=1, content=log)])
     return L.Layout(content=L.SplitContainer(direction="row", items=[
