@@ -177,7 +177,7 @@ class RealtimeLogic:
     """
 
     def __init__(self, config: Config, robot_id: int):
-        from swarm.links import EDGE, Channel, ChannelStats, TimerQueue
+        from swarm.links import EDGE, Channel, ChannelStats, TimerQueue, stale_ticks
 
         self.inner = RobotLogic(config, robot_id)  # id check, controller, in-neighbours
         self.id, self.controller = robot_id, self.inner.controller
@@ -186,7 +186,7 @@ class RealtimeLogic:
         self.channels = [Channel(config.links.profile(s, robot_id), seed, EDGE, s, robot_id)
                          for s in self.sources]
         self.stats = [ChannelStats() for _ in self.sources]
-        self.stale_ticks = config.links.stale_after_s / config.run.dt_s
+        self.stale_ticks = stale_ticks(config.links.stale_after_s, config.run.dt_s)
         self.timers = TimerQueue()
         self.readings: list[tuple | None] = [None] * len(self.sources)  # freshest per edge
         self.reports: dict[int, tuple] = {}  # source -> (tick, row, latency_ms)

@@ -165,6 +165,12 @@ class ChannelStats:
         return self.sent - self.delivered - self.lost
 
 
+def stale_ticks(stale_after_s: float, dt_s: float) -> int:
+    """``stale_after_s`` in whole ticks (float error cannot make 0.29 s 28.999 ticks): a
+    view more than this many ticks old is lost."""
+    return math.floor(stale_after_s / dt_s + 1e-9)
+
+
 def ticks_of(delay_s: float, dt_s: float) -> int:
     """A delay in whole ticks: nearest, halves rounded up whatever the float error
     (25 ms at dt = 10 ms is 3 ticks, 15 ms is 2)."""
@@ -247,7 +253,7 @@ class RobotLinks:
         self.channels = [LockstepChannel(Channel(links.profile(s, robot_id), config.run.seed,
                                                  EDGE, s, robot_id), dt)
                          for s in self.sources]
-        self.stale_ticks = links.stale_after_s / dt  # a view older than this is lost
+        self.stale_ticks = stale_ticks(links.stale_after_s, dt)  # older than this: lost
         self.tick: int | None = None
         self.views: list[int | None] = [None] * len(self.sources)
 
@@ -310,7 +316,8 @@ class LinkEvents:
 
     def __init__(self, config):
         self.dt = config.run.dt_s
-        self.stale_ticks = config.links.stale_after_s / self.dt
+        self.stale_s = config.links.stale_after_s
+        self.stale_ticks = stale_ticks(self.stale_s, self.dt)
         self.sources = {rid: [e.source for e in config.in_edges(rid)] for rid in config.ids}
         self._lost: dict[int, list[bool]] = {rid: [False] * len(s)
                                              for rid, s in self.sources.items()}
@@ -319,7 +326,9 @@ class LinkEvents:
         """(level, text) events for robot ``robot``'s link states this tick."""
         before = self._lost[robot]
         # never heard: lost only once the start-up has lasted longer than stale_after_s
-        now = [s.age > self.stale_ticks or (s.age < 0 and s.sent > self.stale_ticks)
+        # (a channel has sent tick + 1 views: at tick t a never-heard one has had none
+        # for t ticks)
+        now = [s.age > self.stale_ticks or (s.age < 0 and s.sent - 1 > self.stale_ticks)
                for s in states]
         if now == before:
             return []
@@ -330,7 +339,7 @@ class LinkEvents:
             name = "the reference" if source == -1 else f"robot {source}"
             if is_lost and not was:
                 events.append(("warning", f"robot {robot}: lost {name} (no view for "
-                               f"> {self.stale_ticks * self.dt:g} s)"))
+                               f"> {self.stale_s:g} s)"))
             elif was and not is_lost:
                 events.append(("info", f"robot {robot}: hears {name} again (view "
                                f"{s.age * self.dt:g} s old)"))
