@@ -159,7 +159,7 @@ class World:
                     record, pending = pending, None  # never written twice if interrupted
                     self._record(*record)
                 if self.realtime:
-                    outs, applied = self._serve_tick(k, policy, exited)
+                    outs, applied = self._serve_tick(k, barrier_timeout_s, policy, exited)
                 else:
                     self._wait_barrier(k, barrier_timeout_s, policy, exited)
                     outs, applied = list(self._out), None
@@ -229,14 +229,17 @@ class World:
         now = time.monotonic()
         if k == 0:
             self._t0 = now
+            self._heard = [now] * self.n  # when each robot's last report came
         elif now > self._t0 + (k + 0.5) * self.period_s:
             self.late_ticks += 1
         with self._lock:
             self._tick = k
 
-    def _serve_tick(self, k: int, policy: str, exited) -> tuple[list, list]:
+    def _serve_tick(self, k: int, timeout_s: float, policy: str, exited) -> tuple[list, list]:
         """Serve reports and due commands until tick k+1 starts; return what the world
-        records (the latest report of each robot) and applies (its latest command)."""
+        records (the latest report of each robot) and applies (its latest command). A
+        robot silent for ``timeout_s`` wall seconds is a fault, as one missing the
+        lockstep barrier is."""
         deadline = self._t0 + (k + 1) * self.period_s
         while True:
             now = time.monotonic()
@@ -264,6 +267,10 @@ class World:
                 self._exits_seen.add(i)
                 if i not in self.held:
                     self._fault(k, i, f"process exited with code {code}", policy)
+        now = time.monotonic()
+        for i, heard in enumerate(self._heard):
+            if i not in self.held and now - heard > timeout_s:
+                self._fault(k, i, f"sent nothing for {timeout_s:g} s", policy)
         outs = [HELD if i in self.held else o for i, o in enumerate(self._out)]
         applied = [(0.0, 0.0, NAN) if i in self.held or c is None else c[1:]
                    for i, c in enumerate(self._cmd)]
@@ -278,6 +285,7 @@ class World:
                               cmd.alpha, cmd.theta_err, cmd.z, cmd.v_bar, cmd.omega_bar)
         self._robot_drops[i] = cmd.dropped
         self._links[i] = cmd.links
+        self._heard[i] = mono
         st = self._cmd_stats[i]
         st.sent += 1
         delays = self._cmd_channels[i].fate(cmd.tick)

@@ -117,3 +117,53 @@ def test_realtime_loss_rates_match_the_config(tmp_path: Path) -> None:
             held += 1
             assert d["applied_v"] in seen[topic] or d["applied_v"] == 0.0
     assert held > 0
+
+
+def test_realtime_notices_a_silent_robot_and_holds_it(tmp_path: Path) -> None:
+    """A robot process that hangs (SIGSTOP, by the PID the launcher started) sends
+    nothing; in realtime the world names it after barrier_timeout_s and holds it."""
+    import os
+    import signal
+    import threading
+
+    from swarm import launcher
+
+    cfg = load_config(TRACKING, ["run.duration_s=3", "emulator.mode=realtime",
+                                 "emulator.on_timeout=hold", "emulator.barrier_timeout_s=0.5"])
+    started: list = []
+    original = launcher.RobotProcesses.__init__
+
+    def remember(self, *args, **kwargs):
+        original(self, *args, **kwargs)
+        started.append(self)
+
+    def hang_robot_3() -> None:
+        deadline = time.monotonic() + 20
+        while not started and time.monotonic() < deadline:
+            time.sleep(0.01)
+        if started:
+            time.sleep(1.0)
+            pid = started[0].procs[3].pid
+            os.kill(pid, signal.SIGSTOP)
+            time.sleep(0.9)  # past the 0.5 s timeout; then let it run to the end
+            os.kill(pid, signal.SIGCONT)
+
+    launcher.RobotProcesses.__init__ = remember
+    thread = threading.Thread(target=hang_robot_3, daemon=True)
+    try:
+        thread.start()
+        out = serve(cfg, tmp_path / "rt.mcap", spawn=True)
+    finally:
+        launcher.RobotProcesses.__init__ = original
+        thread.join(5)
+        for robots in started:  # in case the run ended early: never leave it stopped
+            proc = robots.procs[3]
+            if proc.poll() is None:
+                os.kill(proc.pid, signal.SIGCONT)
+            robots.stop()
+    assert out.exit_code == 0, out.error
+    assert out.result.counters["held_robots"] == [3]
+    faults = [e for e in read_events(tmp_path / "rt.mcap")
+              if "robot 3 sent nothing for 0.5 s" in e.message]
+    assert len(faults) == 1 and faults[0].level == "warning"
+    assert 1.0 < faults[0].t_s < 2.5  # hung at ~1 s wall (= simulated at speed 1)
