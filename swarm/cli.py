@@ -203,6 +203,10 @@ def print_summary(summary: dict, out: Path, wall_s: float) -> None:
     for key, value in summary.get("counters", {}).items():
         typer.echo(f"  {key}: {value}")
     typer.echo(f"  log: {out}")
+    late = summary.get("counters", {}).get("late_ticks", 0)
+    if late > 0.1 * ticks:
+        typer.echo(f"warning: realtime: {late} of {ticks} ticks started late; this machine "
+                   "cannot keep up with that --speed (try a lower one)", err=True)
 
 
 @command()

@@ -191,6 +191,10 @@ class World:
             if pending is not None:
                 self._record(*pending)
             self.stop_robots(k)
+        if self.realtime and self.late_ticks > 0.1 * k:
+            self._event(max(k - 1, 0), "warning", (
+                f"realtime: {self.late_ticks} of {k} ticks started over half a period late; "
+                f"this machine cannot keep up with speed {self.config.emulator.speed:g}"))
         result = RunResult(t=t[:k], dt_s=self.config.run.dt_s, rms=rms_series[:k],
                            final_poses=model.poses[: self.n].copy(),
                            threshold=self.config.record.settle_threshold,
