@@ -167,3 +167,12 @@ def test_realtime_notices_a_silent_robot_and_holds_it(tmp_path: Path) -> None:
               if "robot 3 sent nothing for 0.5 s" in e.message]
     assert len(faults) == 1 and faults[0].level == "warning"
     assert 1.0 < faults[0].t_s < 2.5  # hung at ~1 s wall (= simulated at speed 1)
+
+
+def test_realtime_too_fast_for_the_machine_is_a_warning(tmp_path: Path) -> None:
+    """Speed 1000 asks for 100,000 ticks/s, ~100x what a zenoh round trip allows: the
+    world runs every tick anyway, late, and says so in the log."""
+    cfg, out, _ = realtime_run(tmp_path, ["run.duration_s=1", "emulator.speed=1000"])
+    assert out.result.counters["late_ticks"] > 0.9 * cfg.run.ticks
+    assert [e for e in read_events(tmp_path / "rt.mcap")
+            if e.level == "warning" and "cannot keep up with speed 1000" in e.message]
