@@ -292,12 +292,14 @@ def run_robot(config: Config, robot_id: int, connect: list[str], run_id: str,
     overrides = {"transport/unicast/open_timeout": int(connect_timeout_s * 1000),
                  **config.emulator.zenoh}
     with Node(zenoh_config("client", connect=connect, overrides=overrides)) as node:
-        from_world = decoding(inbox.put, counters, senders={m.WORLD}, kinds=(m.Sensor, m.Control))
-        node.subscribe(keys.sensor(robot_id), from_world)
-        node.subscribe(keys.control(), from_world)
+        # the neighbours' reports first: a report the robot needs is always published
+        # after the first sensor message it gets, so it is then already subscribed to
         for j in sorted(logic.inner.in_neighbors if realtime else logic.in_neighbors):
             node.subscribe(keys.report(j), decoding(inbox.put, counters, senders={j},
                                                     kinds=(m.Report,)))
+        from_world = decoding(inbox.put, counters, senders={m.WORLD}, kinds=(m.Sensor, m.Control))
+        node.subscribe(keys.sensor(robot_id), from_world)
+        node.subscribe(keys.control(), from_world)
         node.watch_alive(keys.world_alive(), on_world)
         publisher = node.publisher(keys.report(robot_id))
         node.declare_alive(keys.robot_alive(robot_id))  # last: subscribers are in place

@@ -92,6 +92,7 @@ class World:
         self._out: list[Output] = [HELD] * self.n  # this tick's reports
         self._gone: set[int] = set()  # liveliness lost, not yet handled
         self._back: set[int] = set()  # liveliness regained while held
+        self._recent = [(-1, -1)] * self.n  # ticks of each robot's last two reports
         node.subscribe(keys.all_reports(), decoding(
             self._on_report, self.counters, senders=set(self.ids), kinds=(m.Report,)))
         node.watch_alive(keys.all_robots_alive(), self._on_alive, history=False)
@@ -103,6 +104,7 @@ class World:
             return
         i = self.index[cmd.sender]
         with self._lock:
+            self._recent[i] = (self._recent[i][1], cmd.tick)
             if cmd.tick != self._tick or self._got[i]:
                 self.late_commands += 1
                 return
@@ -314,13 +316,19 @@ class World:
     # --------------------------------------------------------------- helpers
     def _open_barrier(self, k: int) -> None:
         with self._lock:
-            self._rejoining = self._back & self.held
+            # A process that is back is waited for once it has reported ticks k-2 and k-1
+            # in a row: then it is computing with its in-neighbours' reports, so its
+            # subscriptions are live. Rejoining on the liveliness token alone raced them:
+            # the new process could miss report k-1 of its in-neighbour and wait for it
+            # forever while the world waited for its own tick-k report (seen in CI).
+            self._back &= self.held
+            self._rejoining = {i for i in self._back if self._recent[i] == (k - 2, k - 1)}
+            self._back -= self._rejoining
             for i in self._rejoining:
                 # waited for from this tick; its followers keep "held" for one more tick,
-                # since it sent no report for tick k-1
+                # since the world did not take its tick-(k-1) report
                 self.held.discard(i)
                 self._event(k, "info", f"robot {self.ids[i]} is back; waiting for it again")
-            self._back.clear()
             self._tick = k
             self._got = [False] * self.n
             self._count = 0
