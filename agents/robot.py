@@ -68,7 +68,7 @@ class RobotLogic:
                 self.dropped += 1
                 return
             if self.next_tick is None:
-                self.next_tick = msg.tick
+                self.next_tick = self._start = msg.tick
             elif msg.tick > self.next_tick and self.next_tick in self._sensors:
                 # the world has moved past a tick we could not finish (it holds us at
                 # rest): drop what is left of it and rejoin at this tick
@@ -189,7 +189,7 @@ class RealtimeLogic:
         self.stale_ticks = stale_ticks(config.links.stale_after_s, config.run.dt_s)
         self.timers = TimerQueue()
         self.readings: list[tuple | None] = [None] * len(self.sources)  # freshest per edge
-        self.reports: dict[int, tuple] = {}  # source -> (tick, row, latency_ms)
+        self.reports: dict[int, tuple] = {}  # source -> (tick, report row), the freshest
         self.latency = [math.nan] * len(self.sources)
         self.dropped = 0
 

@@ -330,9 +330,9 @@ def test_a_held_robot_started_again_by_hand_rejoins(tmp_path: Path) -> None:
     finally:
         kill_all([p.pid for p in [world, *robots.values()]])
     summary = formation_report(log)["summary"]
-    assert summary["counters"]["faults"] == 1, [t for _, _, t in iter_json_log(log)]  # robot 2's death, nothing after it
-    assert summary["counters"]["held_robots"] == []  # it rejoined
     events = [text for _, _, text in iter_json_log(log)]
+    assert summary["counters"]["faults"] == 1, events  # robot 2's death, nothing after it
+    assert summary["counters"]["held_robots"] == []  # it rejoined
     assert any("robot 2 is back" in e for e in events)
     assert summary["final_rms"] < 0.05  # and the formation recovered
 

@@ -158,3 +158,54 @@ def test_a_robot_the_world_moved_past_rejoins_instead_of_waiting_for_ever():
     assert robot.step().tick == 1999
     assert not robot._sensors and len(robot._reports) <= 2  # nothing piles up
     assert robot.dropped == 1998
+
+
+# ----------------------------------------------------------------------------- impaired links
+def impaired(*sets):
+    from swarm.config import apply_overrides
+
+    base = config()
+    return config_from_dict(apply_overrides(base.raw, list(sets), "three"), "three")
+
+
+def test_a_delayed_link_uses_the_view_of_d_ticks_ago():
+    """30 ms on every link at dt = 10 ms: the view used at tick k is the tick-(k-3) one,
+    and the robot waits for the report that view needs, not for the latest one."""
+    robot = RobotLogic(impaired("links.delay_ms=30"), 1)
+    for k in range(3):  # nothing delivered yet: the robot stays at rest
+        robot.offer(sensor(k, 1, [0]))
+        assert robot.ready()
+        out = robot.step()
+        assert (out.v, out.omega) == (0.0, 0.0) and out.links[0].age == -1
+        robot.offer(report(k, 0, v=0.1 * (k + 1)))
+    robot.offer(sensor(3, 1, [0]))
+    assert robot.ready()  # view 3 - 3 = 0 needs robot 0's report of tick -1: none
+    assert robot.step().links[0].age == 3
+    robot.offer(sensor(4, 1, [0]))
+    assert robot.ready()  # view 1 needs report 0, which came long ago
+    out = robot.step()
+    assert out.links[0].age == 3 and out.links[0].delivered == 2
+
+
+def test_a_lost_view_is_not_waited_for():
+    """loss = 1 on robot 0 -> 1: robot 1 never waits for robot 0's reports."""
+    robot = RobotLogic(impaired("links.loss=1.0"), 1)
+    for k in range(5):
+        robot.offer(sensor(k, 1, [0]))
+        assert robot.ready()  # though no report of robot 0 ever came
+        out = robot.step()
+        assert (out.v, out.omega) == (0.0, 0.0)
+        assert out.links[0] == m.LinkState(-1, k + 1, 0, k + 1, 0, out.links[0].latency_ms)
+
+
+def test_a_robot_started_late_under_impairment_does_not_wait_for_older_reports():
+    """A process started (or restarted) mid-run gets sensors from tick k0 on; the
+    reports of its first view's previous tick were published before it subscribed."""
+    robot = RobotLogic(impaired("links.delay_ms=1", "links.jitter_ms=1"), 1)  # 0 ticks
+    robot.offer(sensor(500, 1, [0]))
+    assert robot.ready()
+    assert robot.step().tick == 500
+    robot.offer(sensor(501, 1, [0]))
+    assert not robot.ready()  # now it does need robot 0's tick-500 report
+    robot.offer(report(500, 0))
+    assert robot.ready()
