@@ -304,11 +304,13 @@ def test_hold_policy_keeps_a_dead_robot_at_rest(tmp_path: Path) -> None:
     assert commands[-1] == {"v": 0.0, "omega": 0.0}
 
 
-def test_a_held_robot_started_again_by_hand_rejoins(tmp_path: Path) -> None:
+@pytest.mark.parametrize("links", [[], ["--set", "links.delay_ms=30", "--set", "links.loss=0.1"]],
+                         ids=["clean", "impaired"])
+def test_a_held_robot_started_again_by_hand_rejoins(links: list[str], tmp_path: Path) -> None:
     from swarm.transport import free_tcp_port
 
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
-    sets = ["--set", "run.duration_s=40", "--set", "emulator.on_timeout=hold"]
+    sets = ["--set", "run.duration_s=40", "--set", "emulator.on_timeout=hold", *links]
     log = tmp_path / "w.mcap"
     world = swarm_cli("world", str(TRACKING), "--out", str(log), "--listen", endpoint,
                       "--no-progress", *sets)
