@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -181,3 +183,19 @@ def test_progress_every_100_ticks():
     calls = []
     engine.simulate(chain(duration=2.5), progress=lambda k, total: calls.append((k, total)))
     assert calls == [(0, 250), (100, 250), (200, 250)]
+
+
+@pytest.mark.parametrize("name", ["hexagon_tracking", "hexagon_regulation",
+                                  "hexagon_vanishing"])
+def test_the_impaired_path_with_nothing_to_impair_is_the_undelayed_lockstep(name):
+    """A loss of 1e-300 takes the link model's path (views, channels, command links)
+    without ever losing anything: it must give the fast path's poses bit for bit."""
+    from swarm.config import load_config
+
+    path = Path(__file__).resolve().parents[2] / "configs" / f"{name}.toml"
+    plain = engine.simulate(load_config(path, ["run.duration_s=5"]), keep_poses=True)
+    impaired = engine.simulate(load_config(path, ["run.duration_s=5", "links.loss=1e-300",
+                                           "links.command.loss=1e-300"]), keep_poses=True)
+    assert impaired.counters["links"]["sent"] == 500 * 6
+    assert impaired.counters["links"]["lost"] == 0
+    assert np.array_equal(plain.poses, impaired.poses)
