@@ -318,6 +318,8 @@ def _serve(cfg, out: Path, progress: bool, **kwargs) -> None:
     finally:
         bar.close()
     wall = time.perf_counter() - start
+    if not kwargs.get("spawn"):  # waiting for robots started by hand is not run time
+        wall -= outcome.launch_s
     if outcome.result is not None and outcome.result.summary()["ticks"]:
         print_summary(outcome.result.summary(), out, wall)
         rss = outcome.robot_peak_rss_mb
