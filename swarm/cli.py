@@ -264,6 +264,13 @@ def inspect(
     typer.echo(f"  final RMS {fmt(report['final_rms'], ' m')}, peak RMS "
                f"{fmt(report['peak_rms'], ' m')}, settling time (RMS < "
                f"{report['settle_threshold']:g} m) {fmt(report['settling_time_s'], ' s')}")
+    counters = report["summary"].get("counters", {})
+    for name in ("links", "command_links"):
+        c = counters.get(name)
+        if c and c.get("sent"):
+            typer.echo(f"  {name.replace('_', ' ')}: {c['lost']} of {c['sent']} lost "
+                       f"({100 * c['lost'] / c['sent']:.1f} %), {c['duplicates']} duplicates, "
+                       f"{c['in_flight']} in flight at the end")
     width = max((len(t) for t in report["topics"]), default=0)
     for topic, count in report["topics"].items():
         typer.echo(f"  {topic:<{width}}  {count}")

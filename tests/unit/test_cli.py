@@ -135,6 +135,15 @@ def test_simulate_link_shortcuts_apply_after_set(tmp_path: Path) -> None:
     assert "links: {'sent': 600, 'delivered': 0, 'lost': 600" in result.stdout
 
 
+def test_inspect_shows_the_link_counters_of_an_impaired_run(tmp_path: Path) -> None:
+    log = tmp_path / "lossy.mcap"
+    assert invoke("simulate", TRACKING, "-o", str(log), "--set", "run.duration_s=1",
+                  "--loss", "1").exit_code == 0
+    out = invoke("inspect", log).stdout
+    assert "  links: 600 of 600 lost (100.0 %), 0 duplicates, 0 in flight at the end" in out
+    assert "  command links: 0 of 600 lost (0.0 %)" in out
+
+
 def test_validate_prints_the_gain_warning_and_succeeds() -> None:
     result = invoke("validate", TRACKING, "--set", "controller.k1=1.5")
     assert result.exit_code == 0
