@@ -475,6 +475,10 @@ def sweep(
         "--plot", metavar="PNG", help="Also write a heatmap PNG: x = loss, y = delay, "
         "mean final RMS over seeds and mean settling time (n/s: some seed never settles).",
         show_default=False)] = None,
+    jobs: Annotated[int, typer.Option(
+        min=1, help="Cells run at a time, each in its own worker process (runs are "
+        "deterministic: the same rows as one job). On the emulator engine each cell is a "
+        "whole swarm of processes; keep 1 there unless cores are plenty.")] = 1,
     progress: Annotated[bool, typer.Option(
         help="Show a progress bar over the cells on sweeps over 1 s.")] = True,
 ) -> None:
@@ -509,7 +513,7 @@ def sweep(
     try:
         with StopFlag() as stop:
             rows = run_sweep(config, delays, losses, seeds, engine, list(set_ or []),
-                             log_dir=logs, progress=bar, stop=lambda: bool(stop))
+                             log_dir=logs, progress=bar, stop=lambda: bool(stop), jobs=jobs)
     except SweepInterrupted as exc:
         bar.close()
         write_csv(exc.rows, out)

@@ -121,7 +121,7 @@ def log_name(delay_ms: float, loss: float, seed: int) -> str:
 def sweep(config_path: str | Path, delays_ms: Sequence[float], losses: Sequence[float],
           seeds: int = 1, engine: str = "inprocess", sets: Sequence[str] = (),
           log_dir: str | Path | None = None, progress: Progress | None = None,
-          stop: Callable[[], bool] | None = None) -> list[dict]:
+          stop: Callable[[], bool] | None = None, jobs: int = 1) -> list[dict]:
     """Run every (delay, loss, seed) cell of ``config_path`` and return one row per cell.
 
     Rows (dicts with :data:`COLUMNS`) come in order delay, loss, seed. Every cell's
@@ -133,6 +133,9 @@ def sweep(config_path: str | Path, delays_ms: Sequence[float], losses: Sequence[
     once at the end (done == total). ``stop()`` is checked between cells; when it is
     true, or a cell was interrupted by a signal (emulator), or on KeyboardInterrupt,
     :class:`SweepInterrupted` is raised carrying the rows completed so far.
+
+    ``jobs`` > 1 runs that many cells at a time in worker processes; every run is
+    deterministic, so the rows are the same as with one job (tested).
     """
     from swarm.testing import run_swarm
 
@@ -150,6 +153,10 @@ def sweep(config_path: str | Path, delays_ms: Sequence[float], losses: Sequence[
     keep = Path(log_dir) if log_dir is not None else None
     if keep is not None:
         keep.mkdir(parents=True, exist_ok=True)
+    if jobs < 1:
+        raise ConfigError([f"--jobs: found {jobs}, expected at least 1"])
+    if jobs > 1:
+        return _sweep_parallel(cells, configs, engine, keep, progress, stop, jobs)
     with tempfile.TemporaryDirectory(prefix="swarm-sweep-") as tmp:
         for k, ((delay, loss, seed), cfg) in enumerate(zip(cells, configs, strict=True)):
             if stop is not None and stop():
@@ -170,6 +177,58 @@ def sweep(config_path: str | Path, delays_ms: Sequence[float], losses: Sequence[
     if progress is not None:
         progress(total, total, "done")
     return rows
+
+
+def _cell(args) -> tuple[dict, int]:
+    """One cell in a worker process: (its row, the run's exit code)."""
+    from swarm.testing import run_swarm
+
+    (delay, loss, seed), cfg, engine, where, kept = args
+    result = run_swarm(cfg, engine=engine, log_dir=where)
+    if kept is not None:
+        shutil.move(result.log_path, kept)
+    return _row(result, delay, loss, seed, engine), result.exit_code
+
+
+def _sweep_parallel(cells, configs, engine, keep, progress, stop, jobs) -> list[dict]:
+    """:func:`sweep`'s loop with ``jobs`` worker processes (spawned: no state shared)."""
+    import multiprocessing
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    total = len(cells)
+    rows: dict[int, dict] = {}
+
+    def done_rows() -> list[dict]:  # the completed cells, in cell order
+        return [rows[k] for k in sorted(rows)]
+
+    with tempfile.TemporaryDirectory(prefix="swarm-sweep-") as tmp, ProcessPoolExecutor(
+            max_workers=jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = {}
+        for k, (cell, cfg) in enumerate(zip(cells, configs, strict=True)):
+            kept = None if keep is None else keep / log_name(*cell)
+            futures[pool.submit(_cell, (cell, cfg, engine, Path(tmp) / f"cell{k}",
+                                        kept))] = k
+        pending = set(futures)
+        try:
+            while pending:
+                if progress is not None:
+                    progress(len(rows), total, f"{len(rows)} of {total} cells done")
+                finished, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+                for future in finished:
+                    row, code = future.result()
+                    if code in (130, 143):
+                        raise SweepInterrupted(done_rows(), code)
+                    rows[futures[future]] = row
+                if stop is not None and stop():
+                    raise SweepInterrupted(done_rows(), 130)
+        except (KeyboardInterrupt, SweepInterrupted) as exc:
+            for future in pending:
+                future.cancel()
+            code = exc.exit_code if isinstance(exc, SweepInterrupted) else 130
+            raise SweepInterrupted(done_rows(), code) from None
+    if progress is not None:
+        progress(total, total, "done")
+    return done_rows()
 
 
 def _row(result, delay: float, loss: float, seed: int, engine: str) -> dict:

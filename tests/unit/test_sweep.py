@@ -77,6 +77,19 @@ def swept(tmp_path_factory: pytest.TempPathFactory):
     return result, header, rows, out
 
 
+def test_parallel_jobs_give_the_same_csv_and_logs(swept, tmp_path: Path) -> None:
+    """--jobs 2 runs cells in worker processes; runs are deterministic, so the CSV is
+    byte for byte the one-job CSV, and every kept log is there under its cell name."""
+    _, _, _, out = swept
+    result = invoke("sweep", TRACKING, "--delay-ms", "0,50", "--loss", "0,0.3,1", "--seeds",
+                    SEEDS, *SHORT, "--out", tmp_path / "results.csv", "--jobs", 2,
+                    "--logs", tmp_path / "logs")
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "results.csv").read_bytes() == (out / "results.csv").read_bytes()
+    assert sorted(p.name for p in (tmp_path / "logs").iterdir()) == \
+        sorted(p.name for p in (out / "logs").iterdir())
+
+
 # ----------------------------------------------------------------------------- the CSV
 def test_csv_has_one_row_per_cell_with_the_columns(swept) -> None:
     _, header, rows, _ = swept
