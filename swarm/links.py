@@ -193,8 +193,10 @@ class LockstepChannel:
         self.stats = ChannelStats()
         self.view: int | None = None
         self._pending: list[tuple[int, int, bool]] = []  # (arrival tick, view tick, first)
+        self._tick = -1  # the last tick advanced
 
     def advance(self, tick: int) -> int | None:
+        self._tick = tick
         st = self.stats
         st.sent += 1
         delays = self.channel.fate(tick)
@@ -219,10 +221,16 @@ class LockstepChannel:
             self._pending = keep
         return self.view
 
-    def oldest_needed(self) -> int | None:
-        """The oldest view tick still held or in flight (data older is never used)."""
-        ticks = [v for _, v, _ in self._pending]
-        if self.view is not None:
+    def oldest_needed(self, stale_ticks: float = math.inf, *,
+                      keep_view: bool = True) -> int | None:
+        """The oldest view tick whose data may still be used, None if none: the view
+        held (if ``keep_view`` and it is at most ``stale_ticks`` old now) and the copies
+        in flight that can still replace it (newer, and at most ``stale_ticks`` old on
+        arrival). Data older than that is never used: callers prune it, which keeps
+        their buffers bounded even when a link stops delivering for good."""
+        ticks = [v for arrival, v, _ in self._pending
+                 if (self.view is None or v > self.view) and arrival - v <= stale_ticks]
+        if keep_view and self.view is not None and self._tick - self.view <= stale_ticks:
             ticks.append(self.view)
         return min(ticks) if ticks else None
 
@@ -268,8 +276,10 @@ class RobotLinks:
         return self.views
 
     def oldest_needed(self) -> int | None:
-        """The oldest tick whose data (reading, report) may still be used."""
-        ticks = [t for t in (ch.oldest_needed() for ch in self.channels) if t is not None]
+        """The oldest tick whose data (reading, report) may still be used: neither a
+        view already stale nor one that will be stale when it arrives."""
+        ticks = [t for t in (ch.oldest_needed(self.stale_ticks) for ch in self.channels)
+                 if t is not None]
         return min(ticks) if ticks else None
 
     def states(self, latency_ms: list[float] | None = None) -> tuple:
@@ -385,6 +395,7 @@ class CommandLinks:
         self.channels = [LockstepChannel(Channel(profile, config.run.seed, COMMAND, rid, -2),
                                          dt) for rid in config.ids]
         self._sent: list[dict[int, tuple[float, float]]] = [{} for _ in config.ids]
+        self._applied = [(0.0, 0.0)] * len(config.ids)  # the freshest command delivered
         self.identity = profile.identity
 
     def apply(self, tick: int, commands) -> list[tuple[float, float]]:
@@ -394,15 +405,16 @@ class CommandLinks:
                 ch.stats.sent += 1
                 ch.stats.delivered += 1
             return list(commands)
-        out = []
-        for ch, sent, cmd in zip(self.channels, self._sent, commands, strict=True):
+        for r, (ch, sent, cmd) in enumerate(zip(self.channels, self._sent, commands,
+                                                strict=True)):
             sent[tick] = cmd
             view = ch.advance(tick)
-            out.append((0.0, 0.0) if view is None else sent[view])
-            oldest = ch.oldest_needed()
+            if view in sent:  # a newer command arrived (sent keeps only those in flight)
+                self._applied[r] = sent[view]
+            oldest = ch.oldest_needed(keep_view=False)
             for t in [t for t in sent if oldest is None or t < oldest]:
                 del sent[t]
-        return out
+        return list(self._applied)
 
     @property
     def stats(self) -> list[ChannelStats]:

@@ -358,8 +358,9 @@ def reference(profile: LinkProfile, seed: int, ticks: list[int], dt: float):
             stale += held is not None and v < held
             view = v if view is None else max(view, v)
         flying = [(v, step) for v, step in flying if step > i]
-        oldest = min([v for v, _ in flying] + ([view] if view is not None else []),
-                     default=None)
+        # the view held, else the oldest copy in flight (copies older than the view are
+        # never used)
+        oldest = view if view is not None else min([v for v, _ in flying], default=None)
         out.append((view, i + 1, delivered, lost, duplicates, stale, in_flight, oldest))
     return out
 
@@ -486,3 +487,23 @@ def test_delays_round_to_the_nearest_tick_halves_up() -> None:
     # 25 ms / 10 ms is 2.5000000000000004 and 15 ms / 10 ms 1.4999999999999998 in floats
     assert [ticks_of(ms / 1000, 0.01) for ms in (0, 4.9, 5, 15, 25, 50, 54.9)] == \
         [0, 0, 1, 2, 3, 5, 5]
+
+
+def test_command_links_hold_the_last_command_in_bounded_memory():
+    """A command channel that dies for good holds its last delivered command forever,
+    without keeping every command sent since."""
+    from swarm.config import apply_overrides, config_from_dict
+    from swarm.links import CommandLinks
+    from swarm.scenarios import chain
+
+    data = apply_overrides(chain(2), ["links.command.burst_p=0.05",
+                                      "links.command.burst_r=0.0",
+                                      "links.command.delay_ms=20"], "chain")
+    links = CommandLinks(config_from_dict(data, "chain"))
+    applied = []
+    for k in range(3000):
+        applied.append(links.apply(k, [(float(k), 0.0), (float(-k), 0.0)]))
+        assert all(len(sent) <= 3 for sent in links._sent)
+    last = applied[-1]
+    assert applied[-500:] == [last] * 500  # held, not zeroed
+    assert last[0][0] > 0 and last[0][0] < 2000  # a command from before the link died

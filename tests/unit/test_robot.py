@@ -209,3 +209,17 @@ def test_a_robot_started_late_under_impairment_does_not_wait_for_older_reports()
     assert not robot.ready()  # now it does need robot 0's tick-500 report
     robot.offer(report(500, 0))
     assert robot.ready()
+
+
+def test_buffers_stay_bounded_when_a_link_dies_for_good():
+    """burst_r = 0: once a link goes bad it never recovers. The last view it delivered
+    goes stale and is never used again, so the robot must not keep every tick since."""
+    robot = RobotLogic(impaired("links.delay_ms=30", "links.burst_p=0.05",
+                                "links.burst_r=0.0", "links.stale_after_s=0.2"), 1)
+    for k in range(3000):
+        robot.offer(sensor(k, 1, [0]))
+        robot.offer(report(k - 1, 0))
+        assert robot.ready()
+        robot.step()
+        assert len(robot._sensors) <= 25 and len(robot._reports) <= 25
+    assert robot.links.channels[0].stats.lost > 2900  # it did die early
