@@ -173,7 +173,9 @@ class RealtimeLogic:
     (the tick-k reading, and the neighbour's tick-(k-1) report) is lost, or delivered
     after its drawn delay, a wall-clock delay on top of the transport's, through a
     :class:`swarm.links.TimerQueue` served by the main loop (never a sleep in a zenoh
-    callback). Times: ``now`` is time.monotonic(), ``wall_ns`` time.time_ns().
+    callback). Delays and measured latencies are simulated time: at ``emulator.speed``
+    X a 100 ms delay waits 100 / X wall ms, and a latency measured as L wall ms is
+    logged as X * L. Times: ``now`` is time.monotonic(), ``wall_ns`` time.time_ns().
     """
 
     def __init__(self, config: Config, robot_id: int):
@@ -188,6 +190,7 @@ class RealtimeLogic:
         self.stats = [ChannelStats() for _ in self.sources]
         self.stale_ticks = stale_ticks(config.links.stale_after_s, config.run.dt_s)
         self.timers = TimerQueue()
+        self.speed = config.emulator.speed  # simulated seconds per wall second
         self.readings: list[tuple | None] = [None] * len(self.sources)  # freshest per edge
         self.reports: dict[int, tuple] = {}  # source -> (tick, report row), the freshest
         self.latency = [math.nan] * len(self.sources)
@@ -235,7 +238,7 @@ class RealtimeLogic:
             if d == 0.0:
                 self.deliver(copy, wall_ns)
             else:
-                self.timers.push(now + d, copy)
+                self.timers.push(now + d / self.speed, copy)  # d is simulated time
 
     def deliver(self, item: tuple, wall_ns: int) -> None:
         """A message whose delay has run out reaches the robot."""
@@ -250,14 +253,14 @@ class RealtimeLogic:
                 return
             self.readings[e] = (tick, (r.rel_x, r.rel_y, r.rel_heading), heading, ref, r.held)
             if ref is not None:  # the reference link: its latency is the sensor's
-                self.latency[e] = (wall_ns - stamp) / 1e6
+                self.latency[e] = (wall_ns - stamp) / 1e6 * self.speed
         else:
             _, e, tick, row, stamp, _, _ = item
             source = self.sources[e]
             held = self.reports.get(source)
             if held is None or held[0] < tick:
                 self.reports[source] = (tick, row)
-                self.latency[e] = (wall_ns - stamp) / 1e6  # robot -> robot, as measured
+                self.latency[e] = (wall_ns - stamp) / 1e6 * self.speed  # robot -> robot
 
     def due(self, now: float, wall_ns: int) -> None:
         for item in self.timers.pop_due(now):

@@ -13,7 +13,8 @@ Topics (log time = publish time = simulated time, ns from t = 0):
 - ``/robots/<id>/links``       JSON swarm.Links, when links are impaired: per in-edge
                                (``from``: source ids, -1 the reference) the age of the view
                                in use (s; null: none), sent/delivered/lost/duplicates
-                               counts, the measured one-way latency (ms, realtime)
+                               counts, the measured one-way latency (realtime; simulated
+                               ms, = wall ms at speed 1)
 - ``/robots/<id>/telemetry``   JSON swarm.Telemetry {rho, phi, alpha, theta_err, z,
                                v_bar, omega_bar}
 - ``/formation/error``         JSON swarm.FormationError {rms, errors[]} (errors in robot order)

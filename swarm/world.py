@@ -302,7 +302,7 @@ class World:
             if d == 0.0:
                 self._deliver_command(*item, wall_ns)
             else:
-                self._timers.push(mono + d, item)
+                self._timers.push(mono + d / self.config.emulator.speed, item)
 
     def _deliver_command(self, i: int, tick: int, v: float, omega: float, stamp_ns: int,
                          first: bool, wall_ns: int) -> None:
@@ -311,7 +311,8 @@ class World:
         st.duplicates += not first
         held = self._cmd[i]
         if held is None or held[0] < tick:
-            self._cmd[i] = (tick, v, omega, (wall_ns - stamp_ns) / 1e6)
+            latency_ms = (wall_ns - stamp_ns) / 1e6 * self.config.emulator.speed  # simulated
+            self._cmd[i] = (tick, v, omega, latency_ms)
 
     # --------------------------------------------------------------- helpers
     def _open_barrier(self, k: int) -> None:

@@ -84,13 +84,20 @@ def latencies(path: Path) -> tuple[list[float], list[float]]:
     return links, commands
 
 
-def test_realtime_delays_show_in_the_measured_latency(tmp_path: Path) -> None:
-    cfg, out, wall = realtime_run(tmp_path, ["links.delay_ms=100",
+@pytest.mark.parametrize("speed", [1, 2])
+def test_realtime_delays_show_in_the_measured_latency(speed: int, tmp_path: Path) -> None:
+    """delay_ms is simulated time at any speed: at speed 2 it waits 50 wall ms, and the
+    log's latencies are simulated ms too."""
+    cfg, out, wall = realtime_run(tmp_path, ["links.delay_ms=100", f"emulator.speed={speed}",
                                              "links.command.delay_ms=100"])
-    assert wall >= cfg.run.duration_s  # paced: never faster than the wall clock at speed 1
+    assert wall >= cfg.run.duration_s / speed  # paced: never faster than the wall clock
     links, commands = latencies(tmp_path / "rt.mcap")
     assert len(links) > 6 * 100 and len(commands) > 6 * 100
     assert min(links) >= 100.0 and min(commands) >= 100.0
+    assert not out.result.summary().get("error")
+    assert not [e for e in read_events(tmp_path / "rt.mcap") if "lost" in e.message]
+    if speed != 1:
+        return
     # without a configured delay the measured latency is the transport's alone
     _, _, _ = realtime_run(tmp_path, [])
     bare_links, bare_commands = latencies(tmp_path / "rt.mcap")
