@@ -88,6 +88,7 @@ class Channel:
         self._key = _mix(_mix(_mix(_mix(seed & _M64) ^ kind) ^ (src & _M64)) ^ (dst & _M64))
         self._ge_tick = -1  # the burst chain starts in the good state before tick 0
         self._ge_bad = False
+        self._ge_marks: dict[int, bool] = {}  # tick -> state, every 256 ticks (rewinds)
         self._memo: dict[int, tuple[float, ...]] = {}  # recent fates (realtime asks twice)
 
     def uniform(self, tick: int, slot: int) -> float:
@@ -95,14 +96,20 @@ class Channel:
         return (_mix(_mix(self._key ^ (tick & _M64)) + slot) >> 11) * (1.0 / (1 << 53))
 
     def _bad(self, tick: int) -> bool:
-        """The burst model's state at ``tick`` (steps the chain up to it)."""
+        """The burst model's state at ``tick`` (steps the chain up to it; an earlier
+        tick restarts from the nearest checkpoint, kept every 256 ticks)."""
         if tick < self._ge_tick:
-            self._ge_tick, self._ge_bad = -1, False
+            start = max((t for t in self._ge_marks if t <= tick), default=-1)
+            self._ge_tick, self._ge_bad = start, self._ge_marks.get(start, False)
         p = self.profile
         while self._ge_tick < tick:
             self._ge_tick += 1
             move = self.uniform(self._ge_tick, _GE_MOVE)
             self._ge_bad = move >= p.burst_r if self._ge_bad else move < p.burst_p
+            if self._ge_tick % 256 == 0 and self._ge_tick not in self._ge_marks:
+                self._ge_marks[self._ge_tick] = self._ge_bad
+                if len(self._ge_marks) > 64:
+                    del self._ge_marks[min(self._ge_marks)]
         return self._ge_bad
 
     def lost(self, tick: int) -> bool:

@@ -507,3 +507,26 @@ def test_command_links_hold_the_last_command_in_bounded_memory():
     last = applied[-1]
     assert applied[-500:] == [last] * 500  # held, not zeroed
     assert last[0][0] > 0 and last[0][0] < 2000  # a command from before the link died
+
+
+def test_burst_chain_rewinds_from_a_checkpoint_to_the_same_states():
+    """Asking for an old tick (a realtime backlog) restarts the chain from the nearest
+    checkpoint, not from tick 0, and gives the states of a straight run."""
+    class Counting(Channel):
+        draws = 0
+
+        def uniform(self, tick, slot):
+            self.draws += 1
+            return super().uniform(tick, slot)
+
+    profile = LinkProfile(burst_p=0.05, burst_r=0.2)
+    straight = Channel(profile, SEED, EDGE, 0, 1)
+    states = [straight._bad(k) for k in range(100_000)]
+    jumpy = Counting(profile, SEED, EDGE, 0, 1)
+    jumpy._bad(99_999)
+    jumpy.draws = 0
+    for k in (99_000, 98_765, 99_998, 97_000, 99_999):
+        assert jumpy._bad(k) == states[k]
+    # back to a checkpoint at most 256 ticks before, then forward again: ~4,900 draws;
+    # rewinding to tick 0 each time would be ~300,000
+    assert jumpy.draws < 10_000
