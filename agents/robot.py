@@ -195,13 +195,16 @@ class RealtimeLogic:
         self.reports: dict[int, tuple] = {}  # source -> (tick, report row), the freshest
         self.latency = [math.nan] * len(self.sources)
         self.dropped = 0
+        self.tick = -1  # the newest sensor tick acted on
 
     def on_sensor(self, msg: m.Sensor, now: float, wall_ns: int,
                   transport_dropped: int = 0) -> m.Report | None:
         """A sensor message arrived: pass its readings through the links, act, report."""
-        if msg.robot != self.id or [r.source for r in msg.neighbors] != self.sources:
+        if (msg.robot != self.id or [r.source for r in msg.neighbors] != self.sources
+                or msg.tick <= self.tick):  # a misfit, or a replayed or reordered old one
             self.dropped += 1
             return None
+        self.tick = msg.tick
         for e, r in enumerate(msg.neighbors):
             ref = (msg.v_d, msg.omega_d, msg.v_d, msg.omega_d) if r.source == m.REFERENCE \
                 else None
@@ -219,7 +222,10 @@ class RealtimeLogic:
                         states)
 
     def on_report(self, msg: m.Report, now: float, wall_ns: int) -> None:
-        """An in-neighbour's report arrived: it travels with the view stamped tick + 1."""
+        """An in-neighbour's report arrived: it travels with the view stamped tick + 1
+        (one too old to be used before it goes stale is not sent through the link)."""
+        if msg.tick + 1 < self.tick - self.stale_ticks:
+            return
         for e, s in enumerate(self.sources):
             if s == msg.sender:
                 row = (msg.v, msg.omega, msg.ref_v, msg.ref_omega)

@@ -572,6 +572,11 @@ def _links(c: _Checker, value: Any, pairs: dict, id_range: str) -> LinksSpec:
             else:
                 c.err(where, f"no edge {src} -> {dst} to override (robots are {id_range})")
             continue
+        earlier = [n for n, o in enumerate(overrides) if (o.source, o.target) == (src, dst)]
+        if earlier:
+            c.err(where, f"a second override of {ot['from']} -> {dst}; merge it into the "
+                  f"first one")
+            continue
         given = {key: v for key, v in ot.items() if v is not None and key not in ("from", "to")}
         overrides.append(LinkOverride(source=src, target=dst, link=spec(given, where, default)))
     return LinksSpec(default=default, overrides=tuple(overrides), command=command,
@@ -658,7 +663,7 @@ def link_sets(delay_ms: float | None = None, jitter_ms: float | None = None,
               loss: float | None = None) -> list[str]:
     """--set items for the link shortcuts that are given (they apply to every link)."""
     given = {"delay_ms": delay_ms, "jitter_ms": jitter_ms, "loss": loss}
-    return [f"links.{k}={v!r}" for k, v in given.items() if v is not None]
+    return [f"links.{k}={float(v)!r}" for k, v in given.items() if v is not None]
 
 
 def load_config(path: str | Path, sets: list[str] | None = None) -> Config:

@@ -313,13 +313,15 @@ def decoding(
     *,
     senders: Collection[int] | None = None,
     kinds: tuple[type, ...] | None = None,
+    accept: Callable[[Any], bool] | None = None,
 ) -> Callable[[bytes], None]:
     """Wrap a typed callback into a bytes callback for :meth:`Node.subscribe`.
 
     Decodes each payload; counts and drops it if it is malformed, of another
     version, from a sender outside ``senders`` (None: anyone; the world is
-    :data:`messages.WORLD`) or not an instance of ``kinds`` (None: any).
-    Otherwise calls ``on_message(msg)``, on the zenoh thread.
+    :data:`messages.WORLD`), not an instance of ``kinds`` (None: any) or refused by
+    ``accept(msg)`` (counted as malformed: e.g. a Report whose link states do not fit
+    its sender). Otherwise calls ``on_message(msg)``, on the zenoh thread.
     """
 
     def on_bytes(data: bytes) -> None:
@@ -337,6 +339,9 @@ def decoding(
             return
         if senders is not None and messages.sender_of(msg) not in senders:
             counters.add("dropped_unknown_sender")
+            return
+        if accept is not None and not accept(msg):
+            counters.add("dropped_malformed")
             return
         counters.add("decoded")
         on_message(msg)

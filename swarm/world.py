@@ -14,6 +14,8 @@ after the first; the world publishes the readings, then serves the robots' repor
 until the next tick starts: each passes its robot's command channel (swarm.links, a
 wall-clock delay through a TimerQueue served by this loop), and the world integrates
 with the freshest command delivered by then, holding the last one when none came.
+Faults are named as in lockstep (a robot silent for barrier_timeout_s included); a
+held robot stays held in realtime: rejoining is lockstep only.
 """
 
 from __future__ import annotations
@@ -82,6 +84,7 @@ class World:
                                           -2) for rid in self.ids]
             self._cmd_stats = [ChannelStats() for _ in self.ids]
             self._cmd: list[tuple | None] = [None] * self.n  # (tick, v, omega, latency_ms)
+            self._taken = [-1] * self.n  # tick of each robot's newest report taken
             self.link_events = LinkEvents(config)
         # barrier state, guarded by _lock
         self._lock = threading.Lock()
@@ -93,8 +96,10 @@ class World:
         self._gone: set[int] = set()  # liveliness lost, not yet handled
         self._back: set[int] = set()  # liveliness regained while held
         self._recent = [(-1, -1)] * self.n  # ticks of each robot's last two reports
+        in_edges = {rid: len(config.in_edges(rid)) for rid in self.ids}
         node.subscribe(keys.all_reports(), decoding(
-            self._on_report, self.counters, senders=set(self.ids), kinds=(m.Report,)))
+            self._on_report, self.counters, senders=set(self.ids), kinds=(m.Report,),
+            accept=lambda r: len(r.links) in (0, in_edges[r.sender])))
         node.watch_alive(keys.all_robots_alive(), self._on_alive, history=False)
 
     # --------------------------------------------------------------- zenoh callbacks
@@ -284,9 +289,10 @@ class World:
 
     def _take_report(self, mono: float, wall_ns: int, cmd: m.Report) -> None:
         i = self.index[cmd.sender]
-        if cmd.tick > self._tick:  # from the future: a foreign or confused sender
-            self.late_commands += 1
+        if cmd.tick > self._tick or cmd.tick <= self._taken[i]:  # from the future, or a
+            self.late_commands += 1  # replay or a reordered old one: not newer than known
             return
+        self._taken[i] = cmd.tick
         self._out[i] = Output(cmd.v, cmd.omega, cmd.ref_v, cmd.ref_omega, cmd.rho, cmd.phi,
                               cmd.alpha, cmd.theta_err, cmd.z, cmd.v_bar, cmd.omega_bar)
         self._robot_drops[i] = cmd.dropped

@@ -153,3 +153,19 @@ def test_odd_inputs_raise_message_error() -> None:
         m.encode(m.Sensor(0, 0, 0.0, 0.0, 0.0, ((1, 2.0, 3.0, 4.0, False),)))  # not Readings
     with pytest.raises(m.MessageError):
         m.decode("not bytes at all")  # type: ignore[arg-type]
+
+
+def test_a_report_refused_by_accept_is_counted_as_malformed() -> None:
+    """The world accepts a Report only with 0 link states or one per in-edge of its
+    sender; anything else is dropped and counted, never handed on (it would not fit)."""
+    from swarm.transport import Counters, decoding
+
+    got, counters = [], Counters()
+    on_bytes = decoding(got.append, counters, senders={2}, kinds=(m.Report,),
+                        accept=lambda r: len(r.links) in (0, 1))
+    state = m.LinkState(0, 1, 1, 0, 0, float("nan"))
+    for links in ((), (state,), (state, state)):
+        on_bytes(m.encode(m.Report(5, 2, *[0.0] * 11, 0, 0, links)))
+    assert [len(r.links) for r in got] == [0, 1]
+    snap = counters.snapshot()
+    assert (snap["received"], snap["decoded"], snap["dropped_malformed"]) == (3, 2, 1)

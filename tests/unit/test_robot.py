@@ -223,3 +223,15 @@ def test_buffers_stay_bounded_when_a_link_dies_for_good():
         robot.step()
         assert len(robot._sensors) <= 25 and len(robot._reports) <= 25
     assert robot.links.channels[0].stats.lost > 2900  # it did die early
+
+
+def test_realtime_robot_drops_replayed_or_reordered_sensors():
+    from agents.robot import RealtimeLogic
+
+    robot = RealtimeLogic(config(), 1)
+    assert robot.on_sensor(sensor(10, 1, [0]), 0.0, 0) is not None
+    assert robot.on_sensor(sensor(11, 1, [0]), 0.01, 0).tick == 11
+    assert robot.on_sensor(sensor(10, 1, [0]), 0.02, 0) is None  # older than the last
+    assert robot.on_sensor(sensor(11, 1, [0]), 0.02, 0) is None  # the same again
+    assert robot.dropped == 2
+    assert robot.on_sensor(sensor(12, 1, [0]), 0.02, 0).dropped == 2
