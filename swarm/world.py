@@ -269,15 +269,7 @@ class World:
             raise _Stopped
         with self._lock:
             gone, self._gone = self._gone, set()
-        for i in sorted(gone):
-            if i not in self.held:
-                self._fault(k, i, "lost its liveliness token (process gone)", policy)
-        for rid, code in sorted((exited() if exited else {}).items()):
-            i = self.index[rid]
-            if i not in self._exits_seen:
-                self._exits_seen.add(i)
-                if i not in self.held:
-                    self._fault(k, i, f"process exited with code {code}", policy)
+        self._process_faults(k, gone, policy, exited)
         now = time.monotonic()
         for i, heard in enumerate(self._heard):
             if i not in self.held and now - heard > timeout_s:
@@ -380,15 +372,7 @@ class World:
                 return
             if self._stop():
                 raise _Stopped
-            for i in sorted(gone):
-                if i not in self.held:
-                    self._fault(k, i, "lost its liveliness token (process gone)", policy)
-            for rid, code in sorted((exited() if exited else {}).items()):
-                i = self.index[rid]
-                if i not in self._exits_seen:  # an old process's code, once only
-                    self._exits_seen.add(i)
-                    if i not in self.held:
-                        self._fault(k, i, f"process exited with code {code}", policy)
+            self._process_faults(k, gone, policy, exited)
             if time.monotonic() > deadline:
                 with self._lock:
                     missing = [i for i in range(self.n) if not self._got[i]]
@@ -397,6 +381,18 @@ class World:
             with self._lock:
                 if self._count == self.n:
                     return
+
+    def _process_faults(self, k: int, gone: set[int], policy: str, exited) -> None:
+        """Fault robots whose liveliness token went (``gone``) or whose process exited."""
+        for i in sorted(gone):
+            if i not in self.held:
+                self._fault(k, i, "lost its liveliness token (process gone)", policy)
+        for rid, code in sorted((exited() if exited else {}).items()):
+            i = self.index[rid]
+            if i not in self._exits_seen:  # an old process's code, once only
+                self._exits_seen.add(i)
+                if i not in self.held:
+                    self._fault(k, i, f"process exited with code {code}", policy)
 
     def _fault(self, k: int, i: int, reason: str, policy: str) -> None:
         message = f"robot {self.ids[i]} {reason} at tick {k} (t = {k * self.config.run.dt_s:g} s)"
