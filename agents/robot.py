@@ -127,7 +127,7 @@ class RobotLogic:
             row = (0.0, 0.0, 0.0, 0.0) if b is None else (b.v, b.omega, b.ref_v, b.ref_omega)
         return (r.rel_x, r.rel_y, r.rel_heading), sensor.heading, row
 
-    def _step_impaired(self, k: int) -> m.Report:
+    def _step_impaired(self, k: int, transport_dropped: int) -> m.Report:
         sensor = self._sensors[k]
         readings, rows, live = compose(self.links.advance(k), sensor.heading, self._view)
         out = self.controller.step(sensor.heading, readings, rows, live)
@@ -135,7 +135,8 @@ class RobotLogic:
         oldest = k if oldest is None else min(oldest, k)
         self._sensors = {t: s for t, s in self._sensors.items() if t >= oldest}
         self._reports = {key: r for key, r in self._reports.items() if key[1] >= oldest - 1}
-        return m.Report(k, self.id, *out, self.dropped, links=self.links.states())
+        return m.Report(k, self.id, *out, self.dropped + transport_dropped,
+                        links=self.links.states())
 
     def step(self, transport_dropped: int = 0) -> m.Report:
         """Compute the next tick (call only when :meth:`ready`).
@@ -144,9 +145,9 @@ class RobotLogic:
         this robot's own count in the Report it returns."""
         k = self.next_tick
         if self.links is not None:
-            report = self._step_impaired(k)
+            report = self._step_impaired(k, transport_dropped)
             self.next_tick, self._first = k + 1, False
-            return report._replace(dropped=self.dropped + transport_dropped)
+            return report
         sensor = self._sensors.pop(k)
         rows = []
         for r in sensor.neighbors:

@@ -128,18 +128,22 @@ class ImpairedLinks:
         self.recorder = recorder
         self.states: list[tuple] = []
         self._history: dict[int, tuple] = {}  # tick -> (headings, readings, board)
+        self._lookups = [self._lookup_for(i, s, src) for i, (_, s, _, src) in enumerate(robots)]
+
+    def _lookup_for(self, i: int, start: int, src: list[int]):
+        """links.compose's lookup for robot i: in-edge e's data of tick v from history."""
+        def lookup(e: int, v: int):
+            then = self._history.get(v)
+            if then is None:
+                return None
+            return then[1][start + e], then[0][i], then[2][src[e]]
+        return lookup
 
     def step(self, k: int, heading, readings, board) -> list:
         self._history[k] = (heading, readings, list(board))
         outs, self.states = [], []
-        for i, ((ctl, s, _, src), rx) in enumerate(zip(self.robots, self.receivers,
-                                                      strict=True)):
-            def lookup(e, v, i=i, s=s, src=src):
-                then = self._history.get(v)
-                if then is None:
-                    return None
-                return then[1][s + e], then[0][i], then[2][src[e]]
-
+        for i, ((ctl, *_), rx, lookup) in enumerate(zip(self.robots, self.receivers,
+                                                       self._lookups, strict=True)):
             views = rx.advance(k)
             rows = compose(views, heading[i], lookup)
             outs.append(ctl.step(heading[i], *rows))

@@ -31,6 +31,8 @@ import heapq
 import math
 from dataclasses import dataclass, fields
 
+from swarm.messages import LinkState
+
 JITTER_DISTS = ("uniform", "normal")
 EDGE, COMMAND = 0, 1  # channel kinds
 _M64 = (1 << 64) - 1
@@ -201,11 +203,16 @@ class LockstepChannel:
         self.view: int | None = None
         self._pending: list[tuple[int, int, bool]] = []  # (arrival tick, view tick, first)
         self._tick = -1  # the last tick advanced
+        self._identity = channel.profile.identity
 
     def advance(self, tick: int) -> int | None:
         self._tick = tick
         st = self.stats
         st.sent += 1
+        if self._identity:  # every message at once, exactly once: no fate to draw
+            st.delivered += 1
+            self.view = tick
+            return tick
         delays = self.channel.fate(tick)
         if not delays:
             st.lost += 1
@@ -291,8 +298,6 @@ class RobotLinks:
 
     def states(self, latency_ms: list[float] | None = None) -> tuple:
         """This tick's :class:`swarm.messages.LinkState` per in-edge."""
-        from swarm.messages import LinkState
-
         k = self.tick
         lat = latency_ms or [math.nan] * len(self.channels)
         return tuple(LinkState(-1 if ch.view is None else k - ch.view, ch.stats.sent,
@@ -403,15 +408,9 @@ class CommandLinks:
                                          dt) for rid in config.ids]
         self._sent: list[dict[int, tuple[float, float]]] = [{} for _ in config.ids]
         self._applied = [(0.0, 0.0)] * len(config.ids)  # the freshest command delivered
-        self.identity = profile.identity
 
     def apply(self, tick: int, commands) -> list[tuple[float, float]]:
         """Send tick ``tick``'s (v, omega) per robot; return what the world applies."""
-        if self.identity:  # every command arrives at once: count it, pass it through
-            for ch in self.channels:
-                ch.stats.sent += 1
-                ch.stats.delivered += 1
-            return list(commands)
         for r, (ch, sent, cmd) in enumerate(zip(self.channels, self._sent, commands,
                                                 strict=True)):
             sent[tick] = cmd
@@ -419,8 +418,11 @@ class CommandLinks:
             if view in sent:  # a newer command arrived (sent keeps only those in flight)
                 self._applied[r] = sent[view]
             oldest = ch.oldest_needed(keep_view=False)
-            for t in [t for t in sent if oldest is None or t < oldest]:
-                del sent[t]
+            if oldest is None:  # nothing in flight (always so on an unimpaired channel)
+                sent.clear()
+            else:
+                for t in [t for t in sent if t < oldest]:
+                    del sent[t]
         return list(self._applied)
 
     @property
