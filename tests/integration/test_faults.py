@@ -173,13 +173,19 @@ def test_tracking_under_50ms_delay_and_10pct_loss_converges(clean_60s, lossy_60s
     assert_log_readable(lossy.log_path, 6000, lossy.run.rms)
 
 
-def test_emulator_equals_inprocess_under_50ms_delay_and_10pct_loss(tmp_path: Path) -> None:
-    impairment = every_link(50, 0.1)
-    impairment["sets"] = [*impairment["sets"], "run.duration_s=5"]
+def both_engines(tmp_path: Path, delay_ms: float, loss: float, duration_s: float):
+    """The same impaired run on the emulator and in process: (emulator, in-process)."""
+    impairment = every_link(delay_ms, loss)
+    impairment["sets"] = [*impairment["sets"], f"run.duration_s={duration_s}"]
     emu = run_swarm(TRACKING, engine="emulator", keep_poses=True, log_dir=tmp_path / "emu",
                     **impairment)
     ref = run_swarm(TRACKING, keep_poses=True, log_dir=tmp_path / "inproc", **impairment)
     assert emu.ok, emu.error
+    return emu, ref
+
+
+def test_emulator_equals_inprocess_under_50ms_delay_and_10pct_loss(tmp_path: Path) -> None:
+    emu, ref = both_engines(tmp_path, 50, 0.1, 5)
     assert emu.run.poses.shape == ref.run.poses.shape == (500, 6, 3)
     assert np.abs(emu.run.poses - ref.run.poses).max() <= 1e-9
     for name in ("links", "command_links"):
@@ -215,12 +221,7 @@ def test_300ms_delay_and_40pct_loss_stays_bounded(tmp_path: Path) -> None:
 
 
 def test_300ms_delay_and_40pct_loss_on_the_emulator(tmp_path: Path) -> None:
-    impairment = every_link(300, 0.4)
-    impairment["sets"] = [*impairment["sets"], "run.duration_s=3"]
-    emu = run_swarm(TRACKING, engine="emulator", keep_poses=True, log_dir=tmp_path / "emu",
-                    **impairment)
-    ref = run_swarm(TRACKING, keep_poses=True, log_dir=tmp_path / "inproc", **impairment)
-    assert emu.ok, emu.error
+    emu, ref = both_engines(tmp_path, 300, 0.4, 3)
     assert np.abs(emu.run.poses - ref.run.poses).max() <= 1e-9
     c = emu.counters
     assert c["commands_received"] == 300 * 6  # every report reached the world ...
