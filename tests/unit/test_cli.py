@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 import typer.main
-from typer.testing import CliRunner
+from cli_helpers import PNG_MAGIC, clean_failure, invoke
 
 from swarm import __version__
 from swarm.cli import app
@@ -23,28 +23,12 @@ INVALID = sorted(CASES.glob("invalid-*.toml"))
 TRACKING = CONFIGS / "hexagon_tracking.toml"
 TICKS, DT, N = 200, 0.01, 6  # the short run: 2 s of hexagon_tracking
 
-runner = CliRunner()
-PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
-
-
-def invoke(*args: str):
-    return runner.invoke(app, [str(a) for a in args])
 
 
 def first_expectation(path: Path) -> tuple[str, str]:
     line = next(x for x in path.read_text().splitlines() if x.startswith("# expect:"))
     field, _, substring = line.removeprefix("# expect:").partition("|")
     return field.strip(), substring.strip()
-
-
-def clean_failure(result, *needles: str) -> None:
-    """Exit 2 with one 'error: ...' message and no traceback."""
-    assert result.exit_code == 2, result.output
-    assert result.exception is None or isinstance(result.exception, SystemExit)
-    assert "Traceback" not in result.output
-    assert result.stderr.startswith("error: ")
-    for needle in needles:
-        assert needle in result.stderr
 
 
 # ----------------------------------------------------------------------------- help

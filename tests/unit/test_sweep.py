@@ -12,11 +12,10 @@ from pathlib import Path
 
 import matplotlib.image
 import pytest
+from cli_helpers import PNG_MAGIC, clean_failure, invoke
 from matplotlib.colors import LogNorm
-from typer.testing import CliRunner
 
 import swarm.testing
-from swarm.cli import app
 from swarm.errors import ConfigError
 from swarm.sweep import (
     COLUMNS,
@@ -35,23 +34,6 @@ TRACKING = ROOT / "configs" / "hexagon_tracking.toml"
 DELAYS, LOSSES, SEEDS = (0.0, 50.0), (0.0, 0.3, 1.0), 2
 # a threshold the lossless runs reach in 2 s and the fully lost ones never do
 SHORT = ["--set", "run.duration_s=2", "--set", "record.settle_threshold=3"]
-PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
-
-runner = CliRunner()
-
-
-def invoke(*args):
-    return runner.invoke(app, [str(a) for a in args])
-
-
-def clean_failure(result, *needles: str) -> None:
-    """Exit 2 with one 'error: ...' message and no traceback."""
-    assert result.exit_code == 2, result.output
-    assert result.exception is None or isinstance(result.exception, SystemExit)
-    assert "Traceback" not in result.output
-    assert result.stderr.startswith("error: ")
-    for needle in needles:
-        assert needle in result.stderr, (needle, result.stderr)
 
 
 def read_rows(path: Path) -> tuple[list[str], list[dict]]:
