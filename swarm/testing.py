@@ -140,6 +140,8 @@ def read_events(path: str | Path) -> list[Event]:
     """The /log entries of an MCAP run log, in order (works on unfinished logs too)."""
     from swarm.logfile import iter_protobuf
 
-    names = {0: "unknown", 1: "debug", 2: "info", 3: "warning", 4: "error", 5: "fatal"}
+    from swarm.recorder import LEVELS
+
+    names = {int(level): name for name, level in LEVELS.items()}  # the levels it writes
     return [Event(t, names.get(int(msg.level), str(msg.level)), msg.message)
             for _, t, msg in iter_protobuf(path, ["/log"])]
