@@ -158,6 +158,54 @@ class Publisher:
         self._publisher.put(data)
 
 
+class Inbox:
+    """The samples on one key expression, read by one thread: :meth:`get` blocks until a
+    payload arrives and returns it, or returns None when the inbox is woken.
+
+    The hot path of lockstep: zenoh hands each sample to the reading thread through
+    its own ring channel. A Python callback (:meth:`Node.subscribe`) costs a Python
+    thread per subscriber and a hand-off to the reader on top: measured on the bare
+    lockstep round trip, reading reports this way cut the world's CPU per tick by
+    ~20 % (docs/PERFORMANCE.md). An empty payload is a wake, never a message (no
+    message is empty): a helper thread puts one, session-local, every ``wake_s``
+    seconds, so the reader notices deadlines, flags and signals (Ctrl-C is only raised
+    once it is back in Python); :meth:`wake` puts one now, from any thread. The ring
+    keeps the newest ``capacity`` samples, so a stalled reader never blocks zenoh's
+    threads (with a router in the process, that would stall every robot).
+    """
+
+    def __init__(self, session: zenoh.Session, key_expr: str, *, wake_s: float,
+                 capacity: int) -> None:
+        self._session, self._key = session, key_expr.replace("*", "wake")
+        self._subscriber = session.declare_subscriber(
+            key_expr, zenoh.handlers.RingChannel(capacity))
+        self._closed = threading.Event()
+        self._waker = threading.Thread(target=self._wake_every, args=(wake_s,), daemon=True,
+                                       name=f"inbox-wake {key_expr}")
+        self._waker.start()
+
+    def get(self) -> bytes | None:
+        """The next payload, or None if woken first."""
+        return self._subscriber.recv().payload.to_bytes() or None
+
+    def wake(self) -> None:
+        """Make the reader's :meth:`get` return (None) soon; safe from any thread."""
+        if not self._closed.is_set():
+            try:
+                self._session.put(self._key, b"",
+                                  allowed_destination=zenoh.Locality.SESSION_LOCAL)
+            except zenoh.ZError:
+                pass  # the session is closing
+
+    def _wake_every(self, period_s: float) -> None:
+        while not self._closed.wait(period_s):
+            self.wake()
+
+    def close(self) -> None:
+        self._closed.set()
+        self._waker.join(timeout=1.0)
+
+
 class Node:
     """One zenoh session, as a context manager.
 
@@ -171,6 +219,7 @@ class Node:
         self._config = config
         self._session: zenoh.Session | None = None
         self._keep: list[Any] = []  # declared entities, kept referenced until close
+        self._inboxes: list[Inbox] = []
 
     def open(self) -> Node:
         """Open the session (raises RuntimeError if no router answers); returns self."""
@@ -213,6 +262,12 @@ class Node:
             callback(sample.payload.to_bytes())
 
         self._keep.append(self.session.declare_subscriber(key_expr, on_sample))
+
+    def inbox(self, key_expr: str, *, wake_s: float, capacity: int = 4096) -> Inbox:
+        """An :class:`Inbox` on ``key_expr`` (closed with the node)."""
+        box = Inbox(self.session, key_expr, wake_s=wake_s, capacity=capacity)
+        self._inboxes.append(box)
+        return box
 
     def declare_alive(self, key: str) -> None:
         """Declare a liveliness token on ``key``; it vanishes when the node closes or dies."""
@@ -274,6 +329,9 @@ class Node:
     def close(self) -> None:
         """Close the session and everything declared on it; safe to call twice."""
         session, self._session = self._session, None
+        for box in self._inboxes:
+            box.close()
+        self._inboxes.clear()
         self._keep.clear()
         if session is not None:
             session.close()

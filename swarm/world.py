@@ -86,9 +86,8 @@ class World:
             self._cmd: list[tuple | None] = [None] * self.n  # (tick, v, omega, latency_ms)
             self._taken = [-1] * self.n  # tick of each robot's newest report taken
             self.link_events = LinkEvents(config)
-        # barrier state, guarded by _lock
+        # barrier state, guarded by _lock (the liveliness callback runs on zenoh's thread)
         self._lock = threading.Lock()
-        self._complete = threading.Event()
         self._tick = -1
         self._got = [False] * self.n
         self._count = 0
@@ -97,14 +96,20 @@ class World:
         self._back: set[int] = set()  # liveliness regained while held
         self._recent = [(-1, -1)] * self.n  # ticks of each robot's last two reports
         in_edges = {rid: len(config.in_edges(rid)) for rid in self.ids}
-        node.subscribe(keys.all_reports(), decoding(
+        self._take = decoding(
             self._on_report, self.counters, senders=set(self.ids), kinds=(m.Report,),
-            accept=lambda r: len(r.links) in (0, in_edges[r.sender])))
+            accept=lambda r: len(r.links) in (0, in_edges[r.sender]))
+        if self.realtime:  # reports are served by the realtime loop, with timeouts
+            node.subscribe(keys.all_reports(), self._take)
+        else:  # the barrier reads them itself (woken every 50 ms to check on faults)
+            self._inbox = node.inbox(keys.all_reports(), wake_s=0.05)
         node.watch_alive(keys.all_robots_alive(), self._on_alive, history=False)
 
-    # --------------------------------------------------------------- zenoh callbacks
+    # --------------------------------------------------------------- reports, liveliness
     def _on_report(self, cmd: m.Report) -> None:
-        if self.realtime:  # served by the main loop, through the command channel
+        """A decoded report: lockstep, from the barrier's loop; realtime, on zenoh's
+        thread (queued for the main loop, which passes it through the command channel)."""
+        if self.realtime:
             self._reports.put((time.monotonic(), time.time_ns(), cmd))
             return
         i = self.index[cmd.sender]
@@ -115,12 +120,10 @@ class World:
                 return
             self._got[i] = True
             self._count += 1
-            self._out[i] = Output(cmd.v, cmd.omega, cmd.ref_v, cmd.ref_omega, cmd.rho, cmd.phi,
-                                  cmd.alpha, cmd.theta_err, cmd.z, cmd.v_bar, cmd.omega_bar)
-            self._robot_drops[i] = cmd.dropped
-            self._links[i] = cmd.links
-            if self._count == self.n:
-                self._complete.set()
+        self._out[i] = Output(cmd.v, cmd.omega, cmd.ref_v, cmd.ref_omega, cmd.rho, cmd.phi,
+                              cmd.alpha, cmd.theta_err, cmd.z, cmd.v_bar, cmd.omega_bar)
+        self._robot_drops[i] = cmd.dropped
+        self._links[i] = cmd.links
 
     def _on_alive(self, key: str, alive: bool) -> None:
         try:
@@ -129,8 +132,8 @@ class World:
             return
         with self._lock:
             (self._back if alive else self._gone).add(i)
-        if not alive:
-            self._complete.set()  # wake the barrier to handle it now
+        if not alive and not self.realtime:
+            self._inbox.wake()  # the barrier handles it now
 
     # --------------------------------------------------------------- the loop
     def run(self, *, barrier_timeout_s: float, policy: str,
@@ -333,9 +336,6 @@ class World:
             self._count = 0
             for i in self.held:
                 self._hold_slot(i)
-            self._complete.clear()
-            if self._count == self.n:
-                self._complete.set()
 
     def _hold_slot(self, i: int) -> None:
         self._got[i] = True
@@ -360,16 +360,20 @@ class World:
             self._sensor_pub[i].put(m.encode(msg))
 
     def _wait_barrier(self, k, timeout_s, policy, exited) -> None:
+        """Read reports until every robot's tick-k report is in (or it is held); on each
+        wake of the inbox (every 50 ms, or a liveliness change) check for a stop, for
+        faults and for the barrier timeout."""
         deadline = time.monotonic() + timeout_s
         while True:
-            self._complete.wait(0.05)
             with self._lock:
                 gone, self._gone = self._gone, set()
-                done = self._count == self.n
-                if not done:
-                    self._complete.clear()  # woken by liveliness or timed out: wait again
-            if done and not gone:
-                return
+                if self._count == self.n and not gone:
+                    return
+            if not gone:
+                data = self._inbox.get()
+                if data is not None:
+                    self._take(data)
+                    continue
             if self._stop():
                 raise _Stopped
             self._process_faults(k, gone, policy, exited)
@@ -378,9 +382,6 @@ class World:
                     missing = [i for i in range(self.n) if not self._got[i]]
                 for i in missing:
                     self._fault(k, i, f"missed the barrier for {timeout_s:g} s", policy)
-            with self._lock:
-                if self._count == self.n:
-                    return
 
     def _process_faults(self, k: int, gone: set[int], policy: str, exited) -> None:
         """Fault robots whose liveliness token went (``gone``) or whose process exited."""
@@ -405,8 +406,6 @@ class World:
             self.held.add(i)
             if not self._got[i]:
                 self._hold_slot(i)
-            if self._count == self.n:
-                self._complete.set()
 
     def _event(self, k: int, level: str, message: str) -> None:
         if self.recorder is not None:
