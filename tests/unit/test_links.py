@@ -329,7 +329,8 @@ def test_lockstep_fixed_delay_in_ticks():
 def reference(profile: LinkProfile, seed: int, ticks: list[int], dt: float):
     """What a LockstepChannel advanced over ``ticks`` must report after each of them,
     computed from the fates directly: a copy of the message of tick t delayed d
-    arrives at the first advanced tick >= t + round(d / dt)."""
+    arrives at the first advanced tick >= t + d / dt rounded to the nearest tick, halves
+    up (not Python's round(), which rounds halves to even: 2.5 ms at dt = 5 ms is 1 tick)."""
     channel = Channel(profile, seed, EDGE, 3, 7)
     arriving: list[list[tuple[int, bool]]] = [[] for _ in ticks]  # by step: (view, first)
     sent_at: list[list[tuple[int, int, bool]]] = [[] for _ in ticks]  # (view, step, first)
@@ -338,7 +339,7 @@ def reference(profile: LinkProfile, seed: int, ticks: list[int], dt: float):
         f = channel.fate(t)
         lost_at.append(not f)
         for n, d in enumerate(f):
-            step = bisect_left(ticks, t + round(d / dt))
+            step = bisect_left(ticks, t + math.floor(d / dt + 0.5 + 1e-9))
             sent_at[i].append((t, step, n == 0))
             if step < len(ticks):
                 arriving[step].append((t, n == 0))
