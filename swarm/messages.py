@@ -21,7 +21,7 @@ from typing import NamedTuple
 
 from swarm.errors import SwarmError
 
-VERSION = 2
+VERSION = 3
 """Wire-format version, the first byte of every message."""
 
 WORLD = -1
@@ -39,7 +39,8 @@ KIND_CONTROL = 4
 
 _HEADER = struct.Struct("<BBIh")  # version, kind, tick, sender
 _SENSOR = struct.Struct("<hdddQH")  # robot, heading, v_d, omega_d, stamp_ns, count
-_READING = struct.Struct("<hdddB")  # source, rel_x, rel_y, rel_heading, held
+# source, rel_x, rel_y, rel_heading, held, v, omega, ref_v, ref_omega, sent_ns
+_READING = struct.Struct("<hdddBddddQ")
 # v, omega, ref_v, ref_omega, telemetry (7), dropped, stamp_ns, count
 _REPORT = struct.Struct("<dddddddddddIQH")
 _LINK = struct.Struct("<iIIIId")  # age, sent, delivered, lost, duplicates, latency_ms
@@ -55,13 +56,17 @@ class WrongVersion(MessageError):
 
 
 class Reading(NamedTuple):
-    """What robot i measures of one neighbour, in robot i's body frame.
+    """What robot i measures and hears of one in-neighbour, in robot i's body frame.
 
     ``source``: neighbour id, or :data:`REFERENCE` for the virtual reference.
     ``rel_x``, ``rel_y``: the neighbour's position in i's body frame (m).
     ``rel_heading``: wrap(theta_j - theta_i) (rad).
     ``held``: the world holds that neighbour at rest (its process missed the barrier);
-    no broadcast of it will come, use v = omega = 0 for it.
+    its broadcast is then zero.
+    ``v``, ``omega``, ``ref_v``, ``ref_omega``: the neighbour's broadcast, relayed by the
+    world: the fields of its latest Report (lockstep: of tick k-1; zero before its
+    first); for the reference, (v_d, omega_d, v_d, omega_d). ``sent_ns``: wall clock
+    when the neighbour sent that Report, in realtime mode; 0 in lockstep.
     """
 
     source: int
@@ -69,6 +74,11 @@ class Reading(NamedTuple):
     rel_y: float
     rel_heading: float
     held: bool = False
+    v: float = 0.0
+    omega: float = 0.0
+    ref_v: float = 0.0
+    ref_omega: float = 0.0
+    sent_ns: int = 0
 
 
 class Sensor(NamedTuple):
@@ -107,10 +117,10 @@ class LinkState(NamedTuple):
 
 
 class Report(NamedTuple):
-    """Robot ``sender`` -> the world and its out-neighbours, once per ``tick``.
+    """Robot ``sender`` -> the world, once per ``tick``.
 
-    One message serves as the robot's command (to the world) and its broadcast (to
-    the robots that listen to it), which halves the robots' puts per tick.
+    One message serves as the robot's command and its broadcast, which the world
+    relays to its out-neighbours in their next Sensor (see :class:`Reading`).
     ``v``, ``omega``: the velocity it applies (m/s, rad/s). ``ref_v``, ``ref_omega``:
     its estimate of the reference velocity, for z_source = "reference". ``rho`` (m),
     ``phi``, ``alpha``, ``theta_err`` (rad), ``z``, ``v_bar`` (m/s), ``omega_bar``
@@ -139,7 +149,8 @@ class Report(NamedTuple):
 
 
 class Control(NamedTuple):
-    """World -> all robots: a run-control sentinel, e.g. ``code`` = :data:`STOP`."""
+    """World -> each robot, on its sensor key: a run-control sentinel, e.g. ``code`` =
+    :data:`STOP`."""
 
     tick: int
     code: int
@@ -167,7 +178,7 @@ def encode(msg: Message) -> bytes:
             for r in msg.neighbors:
                 if not isinstance(r.held, bool):
                     raise MessageError(f"Reading.held must be a bool, not {r.held!r}")
-                parts.append(_READING.pack(r.source, r.rel_x, r.rel_y, r.rel_heading, r.held))
+                parts.append(_READING.pack(*r))
             return b"".join(parts)
         if isinstance(msg, Report):
             head = _HEADER.pack(VERSION, KIND_REPORT, msg.tick, msg.sender)
@@ -201,10 +212,11 @@ def decode(data: bytes) -> Message:
         robot, heading, v_d, omega_d, stamp_ns, count = _SENSOR.unpack_from(body)
         _expect_size(body, _SENSOR.size + count * _READING.size, kind)
         neighbors = []
-        for source, rel_x, rel_y, rel_heading, held in _READING.iter_unpack(body[_SENSOR.size :]):
+        for source, rel_x, rel_y, rel_heading, held, *rest in _READING.iter_unpack(
+                body[_SENSOR.size :]):
             if held > 1:
                 raise MessageError(f"sensor reading: held flag {held}, expected 0 or 1")
-            neighbors.append(Reading(source, rel_x, rel_y, rel_heading, bool(held)))
+            neighbors.append(Reading(source, rel_x, rel_y, rel_heading, bool(held), *rest))
         neighbors = tuple(neighbors)
         return Sensor(tick, robot, heading, v_d, omega_d, neighbors, stamp_ns)
     if kind == KIND_REPORT:

@@ -139,7 +139,6 @@ def run_swarm(config: str | Path | Config, *, engine: str = "inprocess",
 def read_events(path: str | Path) -> list[Event]:
     """The /log entries of an MCAP run log, in order (works on unfinished logs too)."""
     from swarm.logfile import iter_protobuf
-
     from swarm.recorder import LEVELS
 
     names = {int(level): name for name, level in LEVELS.items()}  # the levels it writes

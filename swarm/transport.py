@@ -122,10 +122,6 @@ class Keys:
         """Key expression matching every robot's report key."""
         return f"{self.prefix}/report/*"
 
-    def control(self) -> str:
-        """World -> all robots: Control messages."""
-        return f"{self.prefix}/control"
-
     def alive(self, name: str) -> str:
         """Liveliness key of a process, e.g. ``alive("world")``, ``alive("robot/3")``."""
         return f"{self.prefix}/alive/{name}"
@@ -166,10 +162,11 @@ class Inbox:
     its own ring channel. A Python callback (:meth:`Node.subscribe`) costs a Python
     thread per subscriber and a hand-off to the reader on top: measured on the bare
     lockstep round trip, reading reports this way cut the world's CPU per tick by
-    ~20 % (docs/PERFORMANCE.md). An empty payload is a wake, never a message (no
-    message is empty): a helper thread puts one, session-local, every ``wake_s``
-    seconds, so the reader notices deadlines, flags and signals (Ctrl-C is only raised
-    once it is back in Python); :meth:`wake` puts one now, from any thread. The ring
+    ~20 % (docs/PERFORMANCE.md). A wake is a session-local put of this inbox's own
+    random token on a key of ``key_expr`` (``*`` read as ``wake``): a helper thread
+    puts one every ``wake_s`` seconds, so the reader notices deadlines, flags and
+    signals (Ctrl-C is only raised once it is back in Python); :meth:`wake` puts one
+    now, from any thread. Every other payload, empty ones included, is data. The ring
     keeps the newest ``capacity`` samples, so a stalled reader never blocks zenoh's
     threads (with a router in the process, that would stall every robot).
     """
@@ -177,6 +174,7 @@ class Inbox:
     def __init__(self, session: zenoh.Session, key_expr: str, *, wake_s: float,
                  capacity: int) -> None:
         self._session, self._key = session, key_expr.replace("*", "wake")
+        self._token = os.urandom(8)
         self._subscriber = session.declare_subscriber(
             key_expr, zenoh.handlers.RingChannel(capacity))
         self._closed = threading.Event()
@@ -186,13 +184,14 @@ class Inbox:
 
     def get(self) -> bytes | None:
         """The next payload, or None if woken first."""
-        return self._subscriber.recv().payload.to_bytes() or None
+        data = self._subscriber.recv().payload.to_bytes()
+        return None if data == self._token else data
 
     def wake(self) -> None:
         """Make the reader's :meth:`get` return (None) soon; safe from any thread."""
         if not self._closed.is_set():
             try:
-                self._session.put(self._key, b"",
+                self._session.put(self._key, self._token,
                                   allowed_destination=zenoh.Locality.SESSION_LOCAL)
             except zenoh.ZError:
                 pass  # the session is closing
@@ -366,20 +365,22 @@ class Counters:
 
 
 def decoding(
-    on_message: Callable[[Any], None],
+    on_message: Callable[[Any], Any],
     counters: Counters,
     *,
     senders: Collection[int] | None = None,
     kinds: tuple[type, ...] | None = None,
     accept: Callable[[Any], bool] | None = None,
-) -> Callable[[bytes], None]:
+) -> Callable[[bytes], Any]:
     """Wrap a typed callback into a bytes callback for :meth:`Node.subscribe`.
 
     Decodes each payload; counts and drops it if it is malformed, of another
     version, from a sender outside ``senders`` (None: anyone; the world is
     :data:`messages.WORLD`), not an instance of ``kinds`` (None: any) or refused by
     ``accept(msg)`` (counted as malformed: e.g. a Report whose link states do not fit
-    its sender). Otherwise calls ``on_message(msg)``, on the zenoh thread.
+    its sender). Otherwise calls ``on_message(msg)`` (on the zenoh thread when given
+    to :meth:`Node.subscribe`) and returns what it returns; a dropped payload returns
+    None.
     """
 
     def on_bytes(data: bytes) -> None:
@@ -402,6 +403,6 @@ def decoding(
             counters.add("dropped_malformed")
             return
         counters.add("decoded")
-        on_message(msg)
+        return on_message(msg)
 
     return on_bytes

@@ -1,8 +1,9 @@
 """The world process: ground truth, the lockstep barrier (or the wall clock), recording.
 
-Tick k (DESIGN.md "Time"): publish every robot's tick-k readings; record tick k-1
-while the robots compute; wait until every robot's tick-k command is in (the barrier);
-integrate [t_k, t_k+1) with the core's kinematics. A robot that misses the barrier for
+Tick k (DESIGN.md "Time"): publish every robot's tick-k readings, each with the
+broadcast of its in-neighbour relayed from that robot's tick-(k-1) report; record tick
+k-1 while the robots compute; read reports until every robot's tick-k one is in (the
+barrier); integrate [t_k, t_k+1) with the core's kinematics. A robot that misses the barrier for
 ``emulator.barrier_timeout_s`` wall seconds, or whose process dies (liveliness), is
 logged and handled by ``emulator.on_timeout``: ``abort`` ends the run with an error
 naming it; ``hold`` keeps it at rest (v = omega = 0, telemetry NaN) and goes on, its
@@ -11,7 +12,8 @@ liveliness token reappears is waited for again from the next tick.
 
 Realtime (``emulator.mode = "realtime"``): tick k starts at k * dt / speed wall seconds
 after the first; the world publishes the readings, then serves the robots' reports
-until the next tick starts: each passes its robot's command channel (swarm.links, a
+until the next tick starts (the latest one of each robot is the broadcast the next
+readings relay); each passes its robot's command channel (swarm.links, a
 wall-clock delay through a TimerQueue served by this loop), and the world integrates
 with the freshest command delivered by then, holding the last one when none came.
 Faults are named as in lockstep (a robot silent for barrier_timeout_s included); a
@@ -42,6 +44,7 @@ NAN = float("nan")
 
 
 HELD = Output(0.0, 0.0, *[NAN] * 9)  # what a held robot "reports": at rest, no telemetry
+_SILENT = (0.0, 0.0, 0.0, 0.0, 0)  # the broadcast relayed for a robot not heard from
 
 
 class _Stopped(Exception):
@@ -62,7 +65,6 @@ class World:
         self._src_ids = [m.REFERENCE if s == self.n else self.ids[s] for s in self._src_index]
         self._leader = self.index[config.leader_id]
         self._sensor_pub = [node.publisher(keys.sensor(rid)) for rid in self.ids]
-        self._control_pub = node.publisher(keys.control())
         self.counters = Counters()
         self.late_commands = 0
         self.faults: list[str] = []
@@ -92,6 +94,9 @@ class World:
         self._got = [False] * self.n
         self._count = 0
         self._out: list[Output] = [HELD] * self.n  # this tick's reports
+        # each robot's broadcast, relayed in its out-neighbours' readings: (v, omega,
+        # ref_v, ref_omega, sent_ns) of its latest report taken (zero before the first)
+        self._board: list[tuple] = [_SILENT] * self.n
         self._gone: set[int] = set()  # liveliness lost, not yet handled
         self._back: set[int] = set()  # liveliness regained while held
         self._recent = [(-1, -1)] * self.n  # ticks of each robot's last two reports
@@ -124,6 +129,7 @@ class World:
                               cmd.alpha, cmd.theta_err, cmd.z, cmd.v_bar, cmd.omega_bar)
         self._robot_drops[i] = cmd.dropped
         self._links[i] = cmd.links
+        self._board[i] = (cmd.v, cmd.omega, cmd.ref_v, cmd.ref_omega, cmd.stamp_ns)
 
     def _on_alive(self, key: str, alive: bool) -> None:
         try:
@@ -217,7 +223,9 @@ class World:
 
     def stop_robots(self, k: int) -> None:
         """Tell every robot to leave (safe to call more than once)."""
-        self._control_pub.put(m.encode(m.Control(k, m.STOP)))
+        stop = m.encode(m.Control(k, m.STOP))
+        for pub in self._sensor_pub:
+            pub.put(stop)
 
     def summary_counters(self) -> dict:
         c = self.counters.snapshot()
@@ -292,6 +300,7 @@ class World:
                               cmd.alpha, cmd.theta_err, cmd.z, cmd.v_bar, cmd.omega_bar)
         self._robot_drops[i] = cmd.dropped
         self._links[i] = cmd.links
+        self._board[i] = (cmd.v, cmd.omega, cmd.ref_v, cmd.ref_omega, cmd.stamp_ns)
         self._heard[i] = mono
         st = self._cmd_stats[i]
         st.sent += 1
@@ -319,10 +328,8 @@ class World:
     def _open_barrier(self, k: int) -> None:
         with self._lock:
             # A process that is back is waited for once it has reported ticks k-2 and k-1
-            # in a row: then it is computing with its in-neighbours' reports, so its
-            # subscriptions are live. Rejoining on the liveliness token alone raced them:
-            # the new process could miss report k-1 of its in-neighbour and wait for it
-            # forever while the world waited for its own tick-k report (seen in CI).
+            # in a row: then it keeps up with the sensor messages of the live run, not
+            # with a backlog (a resumed process) or a start-up.
             self._back &= self.held
             self._rejoining = {i for i in self._back if self._recent[i] == (k - 2, k - 1)}
             self._back -= self._rejoining
@@ -350,9 +357,12 @@ class World:
         heading = heading.tolist()
         held = self.held | self._rejoining
         stamp = time.time_ns() if self.realtime else 0  # lockstep logs stay deterministic
+        rows = [*self._board, (v_d, w_d, v_d, w_d, stamp)]  # row n: the reference
+        src = self._src_index
         for i, (start, end) in enumerate(self._spans):
             readings = tuple(
-                m.Reading(self._src_ids[e], rx[e], ry[e], rh[e], self._src_index[e] in held)
+                m.Reading(self._src_ids[e], rx[e], ry[e], rh[e], src[e] in held,
+                          *(_SILENT if src[e] in held else rows[src[e]]))
                 for e in range(start, end))
             leader = i == self._leader
             msg = m.Sensor(k, self.ids[i], heading[i], v_d if leader else NAN,

@@ -7,8 +7,9 @@ For each N (a chain 0 <- 1 <- ... <- N-1, tracking reference, dt = 0.01 s):
 - engine: the in-process engine with recording (swarm.engine.simulate + Recorder);
 - bare:   a bare zenoh lockstep round trip with the same processes and message
           pattern — the world (router) puts one Sensor per robot per tick, each robot
-          waits for it and for its in-neighbour's previous Report, answers with one
-          Report — but no control and no logging: the floor the emulator can approach;
+          answers with one Report, both sides reading through transport.Inbox — but
+          no control, no relay of broadcasts and no logging: the floor the emulator
+          can approach;
 - run:    the emulator (swarm.launcher.serve: world + one process per robot).
 It prints ticks/s, the real-time factor, run/bare and run/engine ratios, the robots'
 peak RSS and the time from launch to the first tick; then the paper case end to end
@@ -20,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import queue
 import subprocess
 import sys
 import tempfile
@@ -39,62 +39,39 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 # ----------------------------------------------------------------------------- bare floor
-def bare_robot(robot: int, parent: int, endpoint: str, run_id: str) -> None:
-    """Child: answer Sensor k once the parent's Report k-1 is in (parent -1: none)."""
+def bare_robot(robot: int, endpoint: str, run_id: str) -> None:
+    """Child: answer each Sensor with one Report, read as the robots read them."""
     keys = t.Keys(run_id)
-    inbox: queue.SimpleQueue = queue.SimpleQueue()
-    counters = t.Counters()
     with t.Node(t.zenoh_config("client", connect=[endpoint])) as node:
-        node.subscribe(keys.sensor(robot), t.decoding(inbox.put, counters))
-        node.subscribe(keys.control(), t.decoding(inbox.put, counters))
-        if parent >= 0:
-            node.subscribe(keys.report(parent), t.decoding(inbox.put, counters))
-        node.watch_alive(keys.world_alive(), lambda _k, alive: alive or inbox.put(None))
+        box = node.inbox(keys.sensor(robot), wake_s=0.5)
         pub = node.publisher(keys.report(robot))
         node.declare_alive(keys.robot_alive(robot))
-        sensors, reports, k = set(), set(), 0
         while True:
-            msg = inbox.get(timeout=30.0)
-            if msg is None or isinstance(msg, m.Control):
+            data = box.get()
+            if data is None:
+                continue
+            msg = m.decode(data)
+            if isinstance(msg, m.Control):
                 return
-            (sensors if isinstance(msg, m.Sensor) else reports).add(msg.tick)
-            while k in sensors and (parent < 0 or k == 0 or k - 1 in reports):
-                pub.put(m.encode(m.Report(k, robot, *[0.0] * 11)))
-                sensors.discard(k)
-                reports.discard(k - 1)
-                k += 1
+            pub.put(m.encode(m.Report(msg.tick, robot, *[0.0] * 11)))
 
 
 def bare(n: int, ticks: int) -> dict:
-    """The bare lockstep round trip for a chain of n robots; returns ticks/s."""
+    """The bare lockstep round trip for n robots; returns ticks/s."""
     keys = t.Keys(t.new_run_id())
     endpoint = f"tcp/127.0.0.1:{t.free_tcp_port()}"
-    counters = t.Counters()
-    state = {"tick": -1, "count": 0}
-    import threading
-
-    done, lock = threading.Event(), threading.Lock()
-
-    def on_report(msg: m.Report) -> None:
-        with lock:
-            if msg.tick == state["tick"]:
-                state["count"] += 1
-                if state["count"] == n:
-                    done.set()
-
     children: list[subprocess.Popen] = []
     sensor = m.encode(m.Sensor(0, 0, 0.0, 0.0, 0.0, (m.Reading(0, 1.0, 2.0, 0.1),)))
     try:
         with t.Node(t.zenoh_config("router", listen=[endpoint])) as node:
             pubs = [node.publisher(keys.sensor(i)) for i in range(n)]
-            control = node.publisher(keys.control())
-            node.subscribe(keys.all_reports(), t.decoding(on_report, counters))
+            box = node.inbox(keys.all_reports(), wake_s=0.05)
             node.declare_alive(keys.world_alive())
             launched = time.perf_counter()
             for i in range(n):
                 children.append(subprocess.Popen(
-                    [sys.executable, __file__, "--child", str(i), str(i - 1), endpoint,
-                     keys.run_id], stdin=subprocess.DEVNULL))
+                    [sys.executable, __file__, "--child", str(i), endpoint, keys.run_id],
+                    stdin=subprocess.DEVNULL))
             missing = node.wait_alive(keys.all_robots_alive(),
                                       {keys.robot_alive(i) for i in range(n)}, timeout=60.0)
             if missing:
@@ -102,15 +79,19 @@ def bare(n: int, ticks: int) -> dict:
             ready_s = time.perf_counter() - launched
             start = time.perf_counter()
             for k in range(ticks):
-                with lock:
-                    state["tick"], state["count"] = k, 0
-                    done.clear()
                 for pub in pubs:
                     pub.put(sensor[:2] + k.to_bytes(4, "little") + sensor[6:])
-                if not done.wait(10.0):
-                    raise RuntimeError(f"bare tick {k}: {state['count']}/{n} replies")
+                count, deadline = 0, time.monotonic() + 10.0
+                while count < n:
+                    data = box.get()
+                    if data is not None:
+                        count += m.decode(data).tick == k
+                    elif time.monotonic() > deadline:
+                        raise RuntimeError(f"bare tick {k}: {count}/{n} replies")
             elapsed = time.perf_counter() - start
-            control.put(m.encode(m.Control(ticks, m.STOP)))
+            stop = m.encode(m.Control(ticks, m.STOP))
+            for pub in pubs:
+                pub.put(stop)
     finally:
         for c in children:
             try:
@@ -156,11 +137,11 @@ def main() -> None:
     parser.add_argument("--robots", type=int, nargs="+", default=[6, 20, 50, 100])
     parser.add_argument("--ticks", type=int, default=2000)
     parser.add_argument("--no-paper", action="store_true", help="skip the paper case")
-    parser.add_argument("--child", nargs=4, help=argparse.SUPPRESS)
+    parser.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
-        robot, parent, endpoint, run_id = args.child
-        bare_robot(int(robot), int(parent), endpoint, run_id)
+        robot, endpoint, run_id = args.child
+        bare_robot(int(robot), endpoint, run_id)
         return
     print(f"machine: {os.cpu_count()} cores, Python {sys.version.split()[0]}")
     print(f"{'N':>4} {'ticks':>6} {'engine t/s':>10} {'bare t/s':>9} {'run t/s':>8} "

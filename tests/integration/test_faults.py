@@ -533,15 +533,15 @@ def test_robots_started_by_hand_leave_when_the_world_is_killed(tmp_path: Path) -
 
 def test_malformed_and_foreign_messages_are_dropped_and_counted(tmp_path: Path) -> None:
     """Payloads put on the run's own keys at tick 100 by an outside zenoh client: the
-    world (subscribed to report/*) and the robots (their sensor key, their in-neighbour's
-    report key) drop every one, count each exactly once, and the run goes on as if
-    nothing had been sent."""
+    world (subscribed to report/*) and robot 4 (its sensor key, its only subscription)
+    drop every one, count each exactly once, and the run goes on as if nothing had been
+    sent."""
     cfg = load_config(TRACKING, ["run.duration_s=3"])
     endpoint, run_id = f"tcp/127.0.0.1:{free_tcp_port()}", new_run_id()
     keys = Keys(run_id)
     report = m.Report(50, 2, *[0.1] * 11)
     sensor = m.Sensor(50, 4, 0.0, 0.0, 0.0, (m.Reading(3, 1.0, 1.0, 0.0),))
-    # on report/2: heard by the world and by robot 3 (robot 2's only out-neighbour)
+    # on report/2: heard by the world only (it relays broadcasts in the readings)
     on_report = [
         b"\xde\xad\xbe\xef",  # garbage (version 0xde)
         bytes([m.VERSION, m.KIND_REPORT]) + b"short",  # right version, truncated
@@ -551,6 +551,7 @@ def test_malformed_and_foreign_messages_are_dropped_and_counted(tmp_path: Path) 
     ]
     # on sensor/4: heard by robot 4 only
     on_sensor = [
+        b"",  # empty
         b"\x00\x00\x00",  # too short for a header
         bytes([m.VERSION - 1]) + m.encode(sensor)[1:],  # another wire version
         m.encode(report._replace(sender=4)),  # a robot's report on a world key
@@ -581,7 +582,7 @@ def test_malformed_and_foreign_messages_are_dropped_and_counted(tmp_path: Path) 
     assert counters["commands_dropped"] == len(on_report)
     assert counters["commands_received"] == 300 * 6  # none counted as a command
     assert counters["commands_late"] == 0
-    assert counters["robot_dropped"] == len(on_report) + len(on_sensor)  # robots 3 and 4
+    assert counters["robot_dropped"] == len(on_sensor)  # robot 4
     assert counters["faults"] == 0
     undisturbed = run_swarm(cfg, keep_poses=True, log_dir=tmp_path / "inproc")
     assert np.abs(outcome.result.poses - undisturbed.run.poses).max() <= 1e-9

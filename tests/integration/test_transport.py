@@ -131,6 +131,32 @@ def test_every_message_type_between_two_clients(
         assert [inbox.get(timeout=WAIT_S) for _ in SAMPLES] == SAMPLES
 
 
+def test_inbox_returns_payloads_in_order_and_none_when_woken(
+    router: t.Node, endpoint: str, keys: t.Keys
+) -> None:
+    """The world's and the robots' fast path: a zenoh ring channel read by one thread.
+    Payloads arrive in order (an empty one too: only the inbox's own token wakes it),
+    wake() makes get() return None at once, and the helper wakes it every wake_s."""
+    with client(endpoint) as sender, client(endpoint) as receiver:
+        box = receiver.inbox(keys.all_reports(), wake_s=0.2)
+        receiver.declare_alive(keys.robot_alive(1))
+        assert not router.wait_alive(keys.all_robots_alive(), {keys.robot_alive(1)}, WAIT_S)
+        payloads = [m.encode(msg) for msg in SAMPLES] + [b"", b"wake"]
+        pub = sender.publisher(keys.report(2))
+        for data in payloads:
+            pub.put(data)
+        got = []
+        deadline = time.monotonic() + WAIT_S
+        while len(got) < len(payloads) and time.monotonic() < deadline:
+            data = box.get()
+            if data is not None:
+                got.append(data)
+        assert got == payloads
+        box.wake()
+        assert box.get() is None
+        assert box.get() is None  # nothing else is sent: the periodic wake returns it
+
+
 def test_every_message_type_through_a_child_process(
     router: t.Node, endpoint: str, keys: t.Keys
 ) -> None:
@@ -258,7 +284,6 @@ def test_keys_layout() -> None:
     assert keys.sensor(3) == "swarm/ab12_-/sensor/3"
     assert keys.robot_alive(3) == "swarm/ab12_-/alive/robot/3"
     assert keys.world_alive() == "swarm/ab12_-/alive/world"
-    assert keys.control() == "swarm/ab12_-/control"
     with pytest.raises(ValueError):
         keys.report(-1)
     t.Keys(t.new_run_id())  # generated ids are valid

@@ -15,9 +15,10 @@ finite = st.floats(allow_nan=False, allow_infinity=False)
 ticks = st.integers(0, 2**32 - 1)
 ids = st.integers(-(2**15), 2**15 - 1)
 
-readings = st.builds(m.Reading, ids, finite, finite, finite, st.booleans())
 u32 = st.integers(0, 2**32 - 1)
 stamps = st.integers(0, 2**64 - 1)
+readings = st.builds(m.Reading, ids, finite, finite, finite, st.booleans(), *[finite] * 4,
+                     stamps)
 link_states = st.builds(m.LinkState, st.integers(-(2**31), 2**31 - 1), u32, u32, u32, u32,
                         finite)
 sensors = st.builds(
@@ -51,9 +52,11 @@ def test_nan_travels() -> None:
     assert (out.tick, out.robot, out.heading) == (7, 2, 0.5)
 
 
-def test_sensor_of_six_neighbours_is_about_200_bytes() -> None:
+def test_sensor_of_six_neighbours_is_under_500_bytes() -> None:
+    """Readings with the relayed broadcasts: 67 bytes each, well under zenoh's ~3 KB
+    shared-memory threshold (DEPENDENCIES.md)."""
     msg = m.Sensor(0, 0, 0.0, 0.0, 0.0, tuple(m.Reading(j, 0.0, 0.0, 0.0) for j in range(6)))
-    assert 150 <= len(m.encode(msg)) <= 250
+    assert len(m.encode(msg)) == 8 + 36 + 6 * 67
 
 
 # Random bytes, and random bytes behind a plausible version and kind.

@@ -33,8 +33,12 @@ def config():
     }, "three")
 
 
-def sensor(tick, robot, sources, held=()):
-    readings = tuple(m.Reading(s, 1.0 + s, -0.5 * s, 0.1 * s, s in held) for s in sources)
+def sensor(tick, robot, sources, held=(), rows=None):
+    """Robot's tick readings; rows: source -> the (v, omega, ref_v, ref_omega) broadcast
+    the world relays with that reading (default zeros, as before a first report)."""
+    rows = rows or {}
+    readings = tuple(m.Reading(s, 1.0 + s, -0.5 * s, 0.1 * s, s in held,
+                               *rows.get(s, (0.0,) * 4)) for s in sources)
     return m.Sensor(tick, robot, 0.3, NAN, NAN, readings)
 
 
@@ -52,29 +56,31 @@ def test_first_tick_needs_only_the_readings():
     assert (out[13], robot.next_tick) == (0, 1)  # nothing dropped; next tick is 1
 
 
-def test_waits_for_every_in_neighbour_report_of_the_previous_tick():
+def test_each_tick_needs_its_sensor_message_only():
+    """The world relays the neighbours' broadcasts in the readings: nothing else is
+    waited for, and a Report sent to the robot directly is a misfit."""
     robot = RobotLogic(config(), 2)
     robot.offer(sensor(0, 2, [0, 1]))
     robot.step()
-    robot.offer(sensor(1, 2, [0, 1]))
-    assert not robot.ready()
-    robot.offer(report(0, 0))
-    assert not robot.ready()  # robot 1's tick-0 report is still missing
-    robot.offer(report(1, 1))  # a report of the wrong tick does not count
     assert not robot.ready()
     robot.offer(report(0, 1))
-    assert robot.ready()
+    assert not robot.ready() and robot.dropped == 1
+    robot.offer(sensor(2, 2, [0, 1]))
+    assert not robot.ready()  # tick 1 comes first
+    robot.offer(sensor(1, 2, [0, 1]))
+    assert robot.ready() and robot.step().tick == 1
+    assert robot.ready() and robot.step().tick == 2
 
 
 def test_report_is_the_controller_output_on_the_received_values():
     cfg = config()
     robot, twin = RobotLogic(cfg, 2), controller_for(cfg, 2)
-    s0, s1 = sensor(0, 2, [0, 1]), sensor(1, 2, [0, 1])
+    s0 = sensor(0, 2, [0, 1])
     robot.offer(s0)
     robot.step()
     twin.step(0.3, [(r.rel_x, r.rel_y, r.rel_heading) for r in s0.neighbors], [(0.0,) * 4] * 2)
-    for msg in (s1, report(0, 0, 0.4, 0.1, 1.0, 0.2), report(0, 1, -0.3, 0.5, 0.8, 0.1)):
-        robot.offer(msg)
+    s1 = sensor(1, 2, [0, 1], rows={0: (0.4, 0.1, 1.0, 0.2), 1: (-0.3, 0.5, 0.8, 0.1)})
+    robot.offer(s1)
     out = robot.step()
     expect = twin.step(0.3, [(r.rel_x, r.rel_y, r.rel_heading) for r in s1.neighbors],
                        [(0.4, 0.1, 1.0, 0.2), (-0.3, 0.5, 0.8, 0.1)])
@@ -84,12 +90,11 @@ def test_report_is_the_controller_output_on_the_received_values():
     assert expect.ref_v == pytest.approx((1.0 + 3 * 0.8) / 4)
 
 
-def test_a_held_neighbour_counts_as_at_rest_and_is_not_waited_for():
+def test_a_held_neighbour_counts_as_at_rest():
     robot = RobotLogic(config(), 2)
     robot.offer(sensor(0, 2, [0, 1]))
     robot.step()
-    robot.offer(sensor(1, 2, [0, 1], held={1}))
-    robot.offer(report(0, 0, 0.4, 0.0, 1.0, 0.0))
+    robot.offer(sensor(1, 2, [0, 1], held={1}, rows={0: (0.4, 0.0, 1.0, 0.0)}))
     assert robot.ready()
     out = robot.step()
     assert out[11] == pytest.approx(0.4 / 4)  # v_bar: robot 1 at rest, weight 3
@@ -97,7 +102,8 @@ def test_a_held_neighbour_counts_as_at_rest_and_is_not_waited_for():
 
 def test_the_leader_uses_the_reference_velocity_from_its_readings():
     robot = RobotLogic(config(), 0)
-    robot.offer(m.Sensor(0, 0, 0.0, 1.0, 0.2, (m.Reading(m.REFERENCE, 0.0, 0.0, 0.0),)))
+    robot.offer(m.Sensor(0, 0, 0.0, 1.0, 0.2,
+                         (m.Reading(m.REFERENCE, 0.0, 0.0, 0.0, False, 1.0, 0.2, 1.0, 0.2),)))
     out = robot.step()
     assert (out.v, out.omega) == pytest.approx((1.0, 0.2))  # rho = 0: (27)-(28)
     assert (out.ref_v, out.ref_omega) == (1.0, 0.2)
@@ -106,7 +112,7 @@ def test_the_leader_uses_the_reference_velocity_from_its_readings():
 @pytest.mark.parametrize("msg", [
     sensor(0, 1, [0]),  # another robot's readings
     sensor(0, 2, [1, 0]),  # readings of the wrong neighbours (order matters)
-    report(0, 5),  # a robot that is not an in-neighbour
+    report(0, 5),  # a report: the world relays what the robot needs of them
     m.Control(0, m.STOP),  # not for the logic
 ])
 def test_misfit_messages_are_dropped_and_counted(msg):
@@ -122,13 +128,10 @@ def test_old_ticks_are_dropped_and_state_is_not_kept_forever():
     robot = RobotLogic(config(), 1)
     for k in range(50):
         robot.offer(sensor(k, 1, [0]))
-        if k:
-            robot.offer(report(k - 1, 0))
         robot.step()
     robot.offer(sensor(10, 1, [0]))  # a tick long done
-    robot.offer(report(3, 0))
-    assert robot.dropped == 2
-    assert not robot._sensors and len(robot._reports) <= 1
+    assert robot.dropped == 1
+    assert not robot._sensors
 
 
 def test_unknown_robot_is_rejected():
@@ -143,23 +146,6 @@ def test_outputs_are_plain_floats():
     assert all(type(x) is float for x in out[2:13]) and not math.isnan(out.rho)
 
 
-def test_a_robot_the_world_moved_past_rejoins_instead_of_waiting_for_ever():
-    """Held by the world (say it was too slow), the robot sees tick k+1 before it could
-    finish tick k: it drops tick k and restarts from k+1 as on a first tick."""
-    robot = RobotLogic(config(), 2)
-    robot.offer(sensor(0, 2, [0, 1]))
-    robot.step()
-    robot.offer(sensor(1, 2, [0, 1]))
-    robot.offer(report(0, 0))  # robot 1's tick-0 report never comes
-    assert not robot.ready()
-    for k in range(2, 2000):  # the world goes on without us
-        robot.offer(sensor(k, 2, [0, 1]))
-    assert robot.ready() and robot.next_tick == 1999
-    assert robot.step().tick == 1999
-    assert not robot._sensors and len(robot._reports) <= 2  # nothing piles up
-    assert robot.dropped == 1998
-
-
 # ----------------------------------------------------------------------------- impaired links
 def impaired(*sets):
     from swarm.config import apply_overrides
@@ -170,21 +156,17 @@ def impaired(*sets):
 
 def test_a_delayed_link_uses_the_view_of_d_ticks_ago():
     """30 ms on every link at dt = 10 ms: the view used at tick k is the tick-(k-3) one,
-    and the robot waits for the report that view needs, not for the latest one."""
+    readings and relayed broadcast together."""
     robot = RobotLogic(impaired("links.delay_ms=30"), 1)
-    for k in range(3):  # nothing delivered yet: the robot stays at rest
-        robot.offer(sensor(k, 1, [0]))
+    for k in range(6):
+        robot.offer(sensor(k, 1, [0], rows={0: (0.1 * (k + 1), 0.0, 1.0, 0.0)}))
         assert robot.ready()
         out = robot.step()
-        assert (out.v, out.omega) == (0.0, 0.0) and out.links[0].age == -1
-        robot.offer(report(k, 0, v=0.1 * (k + 1)))
-    robot.offer(sensor(3, 1, [0]))
-    assert robot.ready()  # view 3 - 3 = 0 needs robot 0's report of tick -1: none
-    assert robot.step().links[0].age == 3
-    robot.offer(sensor(4, 1, [0]))
-    assert robot.ready()  # view 1 needs report 0, which came long ago
-    out = robot.step()
-    assert out.links[0].age == 3 and out.links[0].delivered == 2
+        if k < 3:  # nothing delivered yet: the robot stays at rest
+            assert (out.v, out.omega) == (0.0, 0.0) and out.links[0].age == -1
+        else:
+            assert out.links[0].age == 3 and out.links[0].delivered == k - 2
+            assert out.v_bar == pytest.approx(0.1 * (k - 2))  # the broadcast of view k-3
 
 
 def test_a_lost_view_is_not_waited_for():
@@ -198,17 +180,15 @@ def test_a_lost_view_is_not_waited_for():
         assert out.links[0] == m.LinkState(-1, k + 1, 0, k + 1, 0, out.links[0].latency_ms)
 
 
-def test_a_robot_started_late_under_impairment_does_not_wait_for_older_reports():
-    """A process started (or restarted) mid-run gets sensors from tick k0 on; the
-    reports of its first view's previous tick were published before it subscribed."""
-    robot = RobotLogic(impaired("links.delay_ms=1", "links.jitter_ms=1"), 1)  # 0 ticks
-    robot.offer(sensor(500, 1, [0]))
-    assert robot.ready()
-    assert robot.step().tick == 500
-    robot.offer(sensor(501, 1, [0]))
-    assert not robot.ready()  # now it does need robot 0's tick-500 report
-    robot.offer(report(500, 0))
-    assert robot.ready()
+def test_a_robot_started_late_under_impairment_starts_at_its_first_sensor():
+    """A process started (or restarted) mid-run gets sensors from tick k0 on; views
+    older than k0 are gone (at rest), newer ones are used."""
+    robot = RobotLogic(impaired("links.delay_ms=20"), 1)  # 2 ticks
+    for k in range(500, 503):
+        robot.offer(sensor(k, 1, [0], rows={0: (1.0, 0.0, 1.0, 0.0)}))
+        assert robot.ready()
+        out = robot.step()
+    assert out.tick == 502 and out.links[0].age == 2 and out.v_bar == pytest.approx(1.0)
 
 
 def test_buffers_stay_bounded_when_a_link_dies_for_good():
@@ -218,10 +198,9 @@ def test_buffers_stay_bounded_when_a_link_dies_for_good():
                                 "links.burst_r=0.0", "links.stale_after_s=0.2"), 1)
     for k in range(3000):
         robot.offer(sensor(k, 1, [0]))
-        robot.offer(report(k - 1, 0))
         assert robot.ready()
         robot.step()
-        assert len(robot._sensors) <= 25 and len(robot._reports) <= 25
+        assert len(robot._sensors) <= 25
     assert robot.links.channels[0].stats.lost > 2900  # it did die early
 
 
