@@ -65,7 +65,11 @@ class RobotLogic:
                 or (self.next_tick is not None and msg.tick < self.next_tick)):
             self.dropped += 1
             return
-        if self.next_tick is None:
+        if self.next_tick is not None and msg.tick > self.next_tick:
+            # ticks lost on the way (a robot that fell behind its inbox's ring, say
+            # while its process was stopped): counted, and the robot goes on from here
+            self.dropped += msg.tick - self.next_tick
+        if self.next_tick is None or msg.tick > self.next_tick:
             self.next_tick = msg.tick
         self._sensors[msg.tick] = msg
 
@@ -214,7 +218,9 @@ def run_robot(config: Config, robot_id: int, connect: list[str], run_id: str,
             inbox: queue.SimpleQueue = queue.SimpleQueue()  # filled by zenoh's thread
             node.subscribe(keys.sensor(robot_id), inbox.put)
         else:
-            box = node.inbox(keys.sensor(robot_id), wake_s=0.5)
+            # a small ring: a robot that falls behind (stopped, then resumed) drops the
+            # oldest ticks and goes on from the newest, instead of replaying a backlog
+            box = node.inbox(keys.sensor(robot_id), wake_s=0.5, capacity=64)
 
         def on_world(key: str, alive: bool) -> None:
             if alive:

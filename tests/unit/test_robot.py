@@ -65,11 +65,22 @@ def test_each_tick_needs_its_sensor_message_only():
     assert not robot.ready()
     robot.offer(report(0, 1))
     assert not robot.ready() and robot.dropped == 1
-    robot.offer(sensor(2, 2, [0, 1]))
-    assert not robot.ready()  # tick 1 comes first
     robot.offer(sensor(1, 2, [0, 1]))
     assert robot.ready() and robot.step().tick == 1
-    assert robot.ready() and robot.step().tick == 2
+
+
+def test_a_robot_that_lost_ticks_goes_on_from_the_newest():
+    """Stopped, then resumed, a robot may find the oldest sensor messages gone from its
+    inbox's ring: it counts the ticks it never saw and computes the newest, instead of
+    waiting for ever for the next one in order."""
+    robot = RobotLogic(config(), 2)
+    robot.offer(sensor(0, 2, [0, 1]))
+    robot.step()
+    robot.offer(sensor(1000, 2, [0, 1]))
+    assert robot.ready() and robot.step().tick == 1000
+    assert robot.dropped == 999
+    robot.offer(sensor(5, 2, [0, 1]))  # an old one after all: dropped too
+    assert robot.dropped == 1000 and not robot.ready()
 
 
 def test_report_is_the_controller_output_on_the_received_values():
