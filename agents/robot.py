@@ -65,11 +65,11 @@ class RobotLogic:
                 or (self.next_tick is not None and msg.tick < self.next_tick)):
             self.dropped += 1
             return
-        if self.next_tick is not None and msg.tick > self.next_tick:
-            # ticks lost on the way (a robot that fell behind its inbox's ring, say
-            # while its process was stopped): counted, and the robot goes on from here
-            self.dropped += msg.tick - self.next_tick
         if self.next_tick is None or msg.tick > self.next_tick:
+            # the first, or after ticks lost on the way (a robot that fell behind its
+            # inbox's ring, say while its process was stopped): counted, and the robot
+            # goes on from here
+            self.dropped += 0 if self.next_tick is None else msg.tick - self.next_tick
             self.next_tick = msg.tick
         self._sensors[msg.tick] = msg
 

@@ -383,7 +383,7 @@ def decoding(
     None.
     """
 
-    def on_bytes(data: bytes) -> None:
+    def on_bytes(data: bytes) -> Any:
         counters.add("received")
         try:
             msg = messages.decode(data)

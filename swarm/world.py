@@ -3,8 +3,8 @@
 Tick k (DESIGN.md "Time"): publish every robot's tick-k readings, each with the
 broadcast of its in-neighbour relayed from that robot's tick-(k-1) report; record tick
 k-1 while the robots compute; read reports until every robot's tick-k one is in (the
-barrier); integrate [t_k, t_k+1) with the core's kinematics. A robot that misses the barrier for
-``emulator.barrier_timeout_s`` wall seconds, or whose process dies (liveliness), is
+barrier); integrate [t_k, t_k+1) with the core's kinematics. A robot that misses the
+barrier for ``emulator.barrier_timeout_s`` wall seconds, or whose process dies (liveliness), is
 logged and handled by ``emulator.on_timeout``: ``abort`` ends the run with an error
 naming it; ``hold`` keeps it at rest (v = omega = 0, telemetry NaN) and goes on, its
 out-neighbours told through the ``held`` flag of their readings; a held robot whose
@@ -125,6 +125,10 @@ class World:
                 return
             self._got[i] = True
             self._count += 1
+        self._keep(i, cmd)
+
+    def _keep(self, i: int, cmd: m.Report) -> None:
+        """Robot i's report as the one the world records and relays (both modes)."""
         self._out[i] = Output(cmd.v, cmd.omega, cmd.ref_v, cmd.ref_omega, cmd.rho, cmd.phi,
                               cmd.alpha, cmd.theta_err, cmd.z, cmd.v_bar, cmd.omega_bar)
         self._robot_drops[i] = cmd.dropped
@@ -296,11 +300,7 @@ class World:
             self.late_commands += 1  # replay or a reordered old one: not newer than known
             return
         self._taken[i] = cmd.tick
-        self._out[i] = Output(cmd.v, cmd.omega, cmd.ref_v, cmd.ref_omega, cmd.rho, cmd.phi,
-                              cmd.alpha, cmd.theta_err, cmd.z, cmd.v_bar, cmd.omega_bar)
-        self._robot_drops[i] = cmd.dropped
-        self._links[i] = cmd.links
-        self._board[i] = (cmd.v, cmd.omega, cmd.ref_v, cmd.ref_omega, cmd.stamp_ns)
+        self._keep(i, cmd)
         self._heard[i] = mono
         st = self._cmd_stats[i]
         st.sent += 1
@@ -357,12 +357,13 @@ class World:
         heading = heading.tolist()
         held = self.held | self._rejoining
         stamp = time.time_ns() if self.realtime else 0  # lockstep logs stay deterministic
-        rows = [*self._board, (v_d, w_d, v_d, w_d, stamp)]  # row n: the reference
+        # per source index, what its readings relay; row n: the reference
+        rows = [_SILENT if j in held else b for j, b in enumerate(self._board)]
+        rows.append((v_d, w_d, v_d, w_d, stamp))
         src = self._src_index
         for i, (start, end) in enumerate(self._spans):
             readings = tuple(
-                m.Reading(self._src_ids[e], rx[e], ry[e], rh[e], src[e] in held,
-                          *(_SILENT if src[e] in held else rows[src[e]]))
+                m.Reading(self._src_ids[e], rx[e], ry[e], rh[e], src[e] in held, *rows[src[e]])
                 for e in range(start, end))
             leader = i == self._leader
             msg = m.Sensor(k, self.ids[i], heading[i], v_d if leader else NAN,
