@@ -360,8 +360,12 @@ class Counters:
 
     @property
     def dropped(self) -> int:
-        s = self.snapshot()
-        return sum(v for k, v in s.items() if k.startswith("dropped_"))
+        """Every payload dropped so far (read by a robot each tick: no snapshot)."""
+        with self._lock:
+            return sum(getattr(self, name) for name in _DROPPED)
+
+
+_DROPPED = tuple(f.name for f in fields(Counters) if f.name.startswith("dropped_"))
 
 
 def decoding(

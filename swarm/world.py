@@ -4,9 +4,9 @@ Tick k (DESIGN.md "Time"): publish every robot's tick-k readings, each with the
 broadcast of its in-neighbour relayed from that robot's tick-(k-1) report; record tick
 k-1 while the robots compute; read reports until every robot's tick-k one is in (the
 barrier); integrate [t_k, t_k+1) with the core's kinematics. A robot that misses the
-barrier for ``emulator.barrier_timeout_s`` wall seconds, or whose process dies (liveliness), is
-logged and handled by ``emulator.on_timeout``: ``abort`` ends the run with an error
-naming it; ``hold`` keeps it at rest (v = omega = 0, telemetry NaN) and goes on, its
+barrier for ``emulator.barrier_timeout_s`` wall seconds, or whose process dies
+(liveliness), is logged and handled by ``emulator.on_timeout``: ``abort`` ends the run
+with an error naming it; ``hold`` keeps it at rest (v = omega = 0, telemetry NaN) and goes on, its
 out-neighbours told through the ``held`` flag of their readings; a held robot whose
 liveliness token reappears is waited for again from the next tick.
 
