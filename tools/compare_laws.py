@@ -317,6 +317,23 @@ def grid(delays, losses, seeds: int, figure: bool) -> None:
                     cells.append(f"{fmt(float(r.rms[-1]))} / {fmt(r.settling_time(), 3)}")
             print(f"| {label} | {comp} | " + " | ".join(cells) + " |", flush=True)
     print()
+    print("The largest |v| (m/s) / |omega| (rad/s) any robot commands, the paper's law, "
+          f"loss {losses[-1]:g}, seed 0 (fit_tol = 1e9: the prediction without its fit "
+          "check; the command bound lifted to see it).\n")
+    print("| compensate | " + " | ".join(f"{d:g} ms" for d in delays) + " |")
+    print("|---|" + "---|" * len(delays))
+    for name, comp, params in (("none", "none", {}), ("predict", "predict", {}),
+                               ("predict, fit_tol = 1e9", "predict",
+                                {"predict": {"fit_tol": 1e9}})):
+        cells = []
+        for d in delays:
+            cfg = load_config(ROOT / "configs" / "hexagon_tracking.toml",
+                              [*link_sets(d, None, losses[-1]),
+                               "controller.max_omega_radps=1e9"])
+            c = run(cfg, "unified", params, compensate=comp, keep=("commands",)).commands
+            cells.append(f"{fmt(np.abs(c[..., 0]).max())} / {fmt(np.abs(c[..., 1]).max())}")
+        print(f"| {name} | " + " | ".join(cells) + " |", flush=True)
+    print()
     if figure:
         plot_grid(table, delays, losses)
 

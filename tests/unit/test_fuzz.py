@@ -6,6 +6,9 @@ and huge integers, deep nesting, unicode and byte garbage, other encodings) go t
 and zeroed bytes) through ``inspect``, ``export`` and ``plot``. Every command must
 exit 0 or 2 (1 only for the documented run-time fault, a state gone non-finite), never
 print a traceback, and never replace a file that existed.
+
+A fresh round, other examples than the suite's: ``SWARM_FUZZ_ROUNDS=5 pytest
+tests/unit/test_fuzz.py`` draws five times as many, at random (2-4 min).
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ from __future__ import annotations
 import datetime
 import json
 import math
+import os
 import re
 import tomllib
 from pathlib import Path
@@ -24,9 +28,14 @@ from hypothesis import strategies as st
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = sorted((ROOT / "configs").glob("*.toml"))
+ROUNDS = int(os.environ.get("SWARM_FUZZ_ROUNDS", "0"))  # > 0: a fresh, random round
+
+
 def fuzz(examples: int) -> settings:
-    """Reproducible (derandomized, no example database) and bounded in count."""
-    return settings(max_examples=examples, deadline=None, derandomize=True, database=None,
+    """Reproducible (derandomized, no example database) and bounded in count; with
+    SWARM_FUZZ_ROUNDS=N, N times as many examples drawn at random (a fresh round)."""
+    return settings(max_examples=examples * max(1, ROUNDS), deadline=None,
+                    derandomize=not ROUNDS, database=None,
                     suppress_health_check=[HealthCheck.function_scoped_fixture,
                                            HealthCheck.too_slow])
 
