@@ -429,18 +429,28 @@ def main(argv: list[str] | None = None) -> int:
                         help="the run's secret file, or - to read it from standard input")
     parser.add_argument("--set", action="append", default=[], help="dotted.key=value")
     args = parser.parse_args(argv)
-    from swarm.errors import SwarmError
 
-    try:
+    def start() -> int:
         config = load_any(args.config, args.set)
         secret = read_secret(args.secret, config)
         run_id = args.run_id or default_run_id(secret)
         return run_robot(config, args.id, args.connect, run_id, secret=secret)
+
+    return exit_code(f"robot {args.id}", start)
+
+
+def exit_code(who: str, start) -> int:
+    """The exit code of a robot process: what ``start()`` returns, or the code of the
+    error it raised, said on stderr (a refusal or a bad config 2, another error 1)."""
+    from swarm.errors import SwarmError
+
+    try:
+        return start()
     except (ConfigError, RefusedError) as exc:
-        print(f"robot {args.id}: error: {exc}", file=sys.stderr)
+        print(f"{who}: error: {exc}", file=sys.stderr)
         return EXIT_REFUSED
     except SwarmError as exc:
-        print(f"robot {args.id}: error: {exc}", file=sys.stderr)
+        print(f"{who}: error: {exc}", file=sys.stderr)
         return EXIT_ERROR
     except KeyboardInterrupt:
         return 130

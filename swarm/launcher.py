@@ -19,6 +19,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -47,70 +48,110 @@ class Outcome:
     robot_exit_codes: dict[int, int | None] = field(default_factory=dict)
     launch_s: float = 0.0  # launch to first tick, wall seconds
     robot_peak_rss_mb: dict[int, float] = field(default_factory=dict)  # sampled while running
+    robot_pss_mb: dict[int, float] = field(default_factory=dict)  # the largest sample
     log: Path | None = None  # the log written: ``out``, or its partial file if incomplete
 
 
 class RobotProcesses:
-    """The robot children of one run, tracked by PID."""
+    """The robot processes of one run, forked by one ``python -m agents.spawner`` child
+    (imports and config read once: launch ~2x faster, docs/PERFORMANCE.md "Launch"),
+    which reports each robot's PID and exit code on its stdout and stops them when told
+    (SIGTERM to the spawner). Every process is tracked by PID."""
 
     def __init__(self, config: Config, config_json: Path, endpoint: str, run_id: str,
                  logs: Path, secret: bytes | None):
-        self.procs: dict[int, subprocess.Popen] = {}
+        self.ids = list(config.ids)
         self.logs = logs
-        for rid in config.ids:
-            err = (logs / f"robot-{rid}.log").open("wb")
-            handover = [] if secret is None else ["--secret", "-"]  # on stdin, below
-            self.procs[rid] = p = subprocess.Popen(
-                [sys.executable, "-m", "agents.robot", str(config_json), "--id", str(rid),
-                 "--connect", endpoint, "--run-id", run_id, *handover],
-                stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=err,
+        self.pids: dict[int, int] = {}  # robot id -> PID, once started
+        self._codes: dict[int, int] = {}  # robot id -> exit code, once exited
+        self._lock = threading.Lock()
+        handover = [] if secret is None else ["--secret", "-"]  # on stdin, below
+        with (logs / "spawner.log").open("wb") as err:
+            self.spawner = subprocess.Popen(
+                [sys.executable, "-m", "agents.spawner", str(config_json), "--ids",
+                 *map(str, self.ids), "--connect", endpoint, "--run-id", run_id, "--logs",
+                 str(logs), *handover],
+                stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=err,
                 start_new_session=True)
-            err.close()
-            try:
-                p.stdin.write(b"" if secret is None else secret.hex().encode() + b"\n")
-                p.stdin.close()
-            except OSError:
-                pass  # it died at once: noticed as an exit
+        try:
+            self.spawner.stdin.write(b"" if secret is None else secret.hex().encode() + b"\n")
+            self.spawner.stdin.close()
+        except OSError:
+            pass  # it died at once: noticed as every robot's exit
+        self._reader = threading.Thread(target=self._read, daemon=True, name="spawner")
+        self._reader.start()
+
+    def _read(self) -> None:
+        for line in self.spawner.stdout:
+            what, rid, value = (line.split() + [b""] * 3)[:3]
+            if what not in (b"started", b"exited"):
+                continue  # e.g. a plugin that prints when the spawner imports it
+            with self._lock:
+                (self.pids if what == b"started" else self._codes)[int(rid)] = int(value)
+        code = self.spawner.wait()  # it has left: robots it never started count as exited
+        with self._lock:
+            for rid in self.ids:
+                if rid not in self.pids:
+                    self._codes.setdefault(rid, code or EXIT_FAILED)
 
     def exited(self) -> dict[int, int]:
-        """Robot id -> exit code, for the children that have ended."""
-        return {rid: p.returncode for rid, p in self.procs.items() if p.poll() is not None}
+        """Robot id -> exit code, for the robots that have ended."""
+        with self._lock:
+            return dict(self._codes)
+
+    def _running(self) -> list[tuple[int, int]]:
+        with self._lock:
+            return [(rid, pid) for rid, pid in self.pids.items() if rid not in self._codes]
 
     def peak_rss_mb(self) -> dict[int, float]:
-        """Robot id -> peak resident set size so far (VmHWM), MB, for live children."""
+        """Robot id -> peak resident set size so far (VmHWM), MB, for live robots."""
+        return self._proc_mb("status", "VmHWM:")
+
+    def pss_mb(self) -> dict[int, float]:
+        """Robot id -> proportional set size now (shared pages split between the processes
+        that map them: what the robots cost together, per robot), MB, for live robots."""
+        return self._proc_mb("smaps_rollup", "Pss:")
+
+    def _proc_mb(self, name: str, field: str) -> dict[int, float]:
         out = {}
-        for rid, p in self.procs.items():
+        for rid, pid in self._running():
             try:
-                status = Path(f"/proc/{p.pid}/status").read_text()
+                text = Path(f"/proc/{pid}/{name}").read_text()
             except OSError:
                 continue
-            for line in status.splitlines():
-                if line.startswith("VmHWM:"):
+            for line in text.splitlines():
+                if line.startswith(field):
                     out[rid] = int(line.split()[1]) / 1024
+                    break
         return out
 
     def stderr_tail(self, rid: int, lines: int = 5) -> str:
         try:
             text = (self.logs / f"robot-{rid}.log").read_text(errors="replace").strip()
         except OSError:
-            return ""
+            text = ""
+        if not text:  # it never started: the spawner says why
+            try:
+                text = (self.logs / "spawner.log").read_text(errors="replace").strip()
+            except OSError:
+                return ""
         return " | ".join(text.splitlines()[-lines:])
 
     def stop(self, grace_s: float = 3.0) -> dict[int, int | None]:
-        """Wait for every child to leave, then end the stragglers by PID."""
-        deadline = time.monotonic() + grace_s
-        for p in self.procs.values():
+        """Wait for every robot to leave; then have the spawner end the stragglers (SIGTERM,
+        SIGKILL a second later) and leave; last, end the spawner itself by PID."""
+        try:
+            self.spawner.wait(timeout=grace_s)
+        except subprocess.TimeoutExpired:
+            self.spawner.terminate()
             try:
-                p.wait(timeout=max(0.0, deadline - time.monotonic()))
+                self.spawner.wait(timeout=3.0)
             except subprocess.TimeoutExpired:
-                p.terminate()
-        for p in self.procs.values():
-            try:
-                p.wait(timeout=1.0)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
-        return {rid: p.returncode for rid, p in self.procs.items()}
+                self.spawner.kill()
+                self.spawner.wait()
+        self._reader.join(timeout=1.0)
+        with self._lock:
+            return {rid: self._codes.get(rid) for rid in self.ids}
 
 
 def serve(config: Config, out: Path, *, spawn: bool, listen: str | None = None,
@@ -189,8 +230,10 @@ def serve(config: Config, out: Path, *, spawn: bool, listen: str | None = None,
                     f"(run id {run_id})")
 
                 def on_progress(k: int, total: int) -> None:
-                    if robots and k % 500 == 0:  # VmHWM is a peak: late samples suffice
+                    if robots and k % 500 == 100:  # warmed up; VmHWM is a peak anyway
                         outcome.robot_peak_rss_mb.update(robots.peak_rss_mb())
+                        for rid, mb in robots.pss_mb().items():
+                            outcome.robot_pss_mb[rid] = max(mb, outcome.robot_pss_mb.get(rid, 0))
                     if progress:
                         progress(k, total)
 

@@ -84,6 +84,11 @@ def children(pid: int) -> list[int]:
     return out
 
 
+def robot_pids(pid: int) -> list[int]:
+    """The robot processes of the `swarm run` process ``pid``: its spawner's children."""
+    return [robot for spawner in children(pid) for robot in children(spawner)]
+
+
 def alive(pid: int) -> bool:
     try:
         state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
@@ -136,7 +141,7 @@ def start_running(tmp_path: Path, *sets: str, ticks_s: float = 600.0):
     proc = swarm_cli("run", str(TRACKING), "--out", str(log), "--no-progress",
                      "--set", f"run.duration_s={ticks_s}", *sum((["--set", s] for s in sets), []))
     wait_line(proc, "running:")
-    robots = children(proc.pid)
+    robots = robot_pids(proc.pid)
     assert len(robots) == 6
     return proc, robots, log
 
@@ -371,16 +376,19 @@ def test_robots_leave_by_themselves_when_the_world_dies(tmp_path: Path) -> None:
     """The world's token gone for emulator.barrier_timeout_s (1 s here): the robots leave
     (they would stay through a shorter cut of their connection)."""
     proc, robots, log = start_running(tmp_path, "emulator.barrier_timeout_s=1")
+    spawner = children(proc.pid)
     try:
         time.sleep(0.5)  # some simulated seconds, i.e. some finished chunks, in the log
         os.kill(proc.pid, signal.SIGKILL)
         killed = time.monotonic()
-        while [pid for pid in robots if alive(pid)] and time.monotonic() - killed < 10.0:
+        while [pid for pid in robots + spawner if alive(pid)] and \
+                time.monotonic() - killed < 10.0:
             time.sleep(0.02)
         assert not [pid for pid in robots if alive(pid)], "robots outlived the world"
+        assert not [pid for pid in spawner if alive(pid)], "the spawner outlived its robots"
     finally:
         finish(proc, timeout=5)
-        kill_all(robots)
+        kill_all(robots + spawner)
     # a killed writer still leaves what it finished: one chunk per simulated second
     report = formation_report(incomplete(log))
     assert not report["complete"] and report["topics"]["/formation/error"] >= 100
@@ -438,8 +446,10 @@ def incomplete(log: Path) -> Path:
 
 
 def _robot_id(pid: int) -> int:
-    argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
-    return int(argv[argv.index(b"--id") + 1])
+    """The id of a robot process of `swarm run`, from its name (``robot-<id>`` in ps)."""
+    name = Path(f"/proc/{pid}/comm").read_text().strip()
+    assert name.startswith("robot-"), name
+    return int(name.removeprefix("robot-"))
 
 
 def iter_json_log(path: Path):

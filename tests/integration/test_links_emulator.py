@@ -158,9 +158,11 @@ def test_realtime_notices_a_silent_robot_and_holds_it(tmp_path: Path) -> None:
         deadline = time.monotonic() + 20
         while not started and time.monotonic() < deadline:
             time.sleep(0.01)
+        while started and 3 not in started[0].pids and time.monotonic() < deadline:
+            time.sleep(0.01)
         if started:
             time.sleep(1.0)
-            pid = started[0].procs[3].pid
+            pid = started[0].pids[3]
             os.kill(pid, signal.SIGSTOP)
             time.sleep(0.9)  # past the 0.5 s timeout; then let it run to the end
             os.kill(pid, signal.SIGCONT)
@@ -174,9 +176,8 @@ def test_realtime_notices_a_silent_robot_and_holds_it(tmp_path: Path) -> None:
         launcher.RobotProcesses.__init__ = original
         thread.join(5)
         for robots in started:  # in case the run ended early: never leave it stopped
-            proc = robots.procs[3]
-            if proc.poll() is None:
-                os.kill(proc.pid, signal.SIGCONT)
+            if 3 in robots.pids and 3 not in robots.exited():
+                os.kill(robots.pids[3], signal.SIGCONT)
             robots.stop()
     assert out.exit_code == 0, out.error
     assert out.result.counters["faults"] == 1
