@@ -1,29 +1,38 @@
-"""Benchmark `swarm run` against two baselines measured in the same process.
+"""Benchmark `swarm run` against baselines measured in the same run.
 
-    python tools/bench_emulator.py                       # N = 6, 20, 50, 100; paper case
+    python tools/bench_emulator.py                       # N = 6, 20, 50, 100, 200; paper case
     python tools/bench_emulator.py --robots 6 20 --ticks 1000 --no-paper
-    python tools/bench_emulator.py --security-ab 5 --robots 6 20   # secure vs insecure
+    python tools/bench_emulator.py --floors 5 --robots 6 20       # zenoh default vs tuned
+    python tools/bench_emulator.py --security-ab 6 --robots 6 20 --ticks 2000
 
 For each N (a chain 0 <- 1 <- ... <- N-1, tracking reference, dt = 0.01 s):
 - engine: the in-process engine with recording (swarm.engine.simulate + Recorder);
-- bare:   a bare zenoh lockstep round trip with the same processes and message
-          pattern — the world (router) puts one Sensor per robot per tick, each robot
-          answers with one Report, both sides reading through transport.Inbox — but
-          no control, no relay of broadcasts and no logging: the floor the emulator
-          can approach;
+- floor:  a bare zenoh lockstep round trip with the same processes, message pattern and
+          security (logins, access control, sealed messages) — the world (router) puts
+          one Sensor per robot per tick, each robot answers with one Report, both sides
+          reading through transport.Inbox — but no control, no relay of broadcasts and
+          no logging: the floor the emulator can approach. Measured twice, each in a
+          process of its own: with zenoh's default runtimes (``floor0``) and with the
+          project's (swarm.transport.RUNTIME: ``floor``);
 - run:    the emulator (swarm.launcher.serve: world + one process per robot).
-It prints ticks/s, the real-time factor, run/bare and run/engine ratios, the robots'
-peak RSS and the time from launch to the first tick; then the paper case end to end
-(`swarm run configs/hexagon_tracking.toml`, 6,000 ticks, launch and shutdown included)
-and the targets with PASS/MISS. With ``--security-ab R`` it instead alternates R secure
-and R insecure runs of the emulator (emulator.secure = true / false) per N and prints
-both medians and their ratio: the cost of logins, access control and sealed messages.
-Every child is ended by PID.
+It prints ticks/s, the real-time factor, run/floor and run/engine, the time from launch
+to the first tick and the robots' memory: PSS (proportional set size: the shared pages
+split between the processes that share them, i.e. what N robots cost together, per
+robot) and peak RSS (VmHWM, which counts every shared page in every process); then the
+paper case end to end (`swarm run configs/hexagon_tracking.toml`, 6,000 ticks, launch
+and shutdown included) and the targets with PASS/MISS. The floors also give the CPU per
+tick of the world and of all robots together while ticking.
+
+``--floors R`` alternates R default and R tuned floors per N instead; ``--security-ab
+R`` alternates R secure and R insecure runs of the emulator (emulator.secure = true /
+false) per N: the cost of logins, access control and sealed messages. Both print
+medians and ranges. Traffic stays on 127.0.0.1; every child is ended by PID.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import statistics
 import subprocess
@@ -33,6 +42,7 @@ import time
 from pathlib import Path
 
 from swarm import messages as m
+from swarm import security
 from swarm import transport as t
 from swarm.config import config_from_dict
 from swarm.engine import simulate
@@ -41,14 +51,18 @@ from swarm.recorder import Recorder
 from swarm.scenarios import chain
 
 ROOT = Path(__file__).resolve().parents[1]
-KEY = bytes(32)  # the bare floor seals and checks its messages as the emulator does
+DEFAULT_RUNTIME = "()"  # zenoh's own runtimes (six worker threads)
+CLOCK_TICK_S = 1.0 / os.sysconf("SC_CLK_TCK")
 
 
-# ----------------------------------------------------------------------------- bare floor
+# ----------------------------------------------------------------------------- the floor
 def bare_robot(robot: int, endpoint: str, run_id: str) -> None:
-    """Child: answer each Sensor with one Report, read as the robots read them."""
+    """Child: log in with the secret on stdin; answer each Sensor with one Report."""
+    secret = security.parse_secret(sys.stdin.readline(), "standard input")
+    key = security.message_key(secret, robot)
     keys = t.Keys(run_id)
-    with t.Node(t.zenoh_config("client", connect=[endpoint])) as node:
+    login = (security.user(robot), security.password(secret, robot))
+    with t.Node(t.zenoh_config("client", connect=[endpoint], user=login)) as node:
         box = node.inbox([keys.sensor(robot)], wake_s=0.5)
         pub = node.publisher(keys.report(robot))
         node.declare_alive(keys.robot_alive(robot, 1))
@@ -56,10 +70,11 @@ def bare_robot(robot: int, endpoint: str, run_id: str) -> None:
             data = box.get()
             if data is None:
                 continue
-            msg = m.decode(data, KEY)
+            msg = m.decode(data, key)
             if isinstance(msg, m.Control):
                 return
-            pub.put(m.encode(m.Report(msg.tick, robot, 0.0, 0.0, (0.0,) * 2, (0.0,) * 7), KEY))
+            pub.put(m.encode(m.Report(msg.tick, robot, 0.0, 0.0, (0.0,) * 2, (0.0,) * 7),
+                             key))
 
 
 def wait_tokens(node: t.Node, keys: t.Keys, n: int, timeout: float) -> None:
@@ -71,48 +86,78 @@ def wait_tokens(node: t.Node, keys: t.Keys, n: int, timeout: float) -> None:
         time.sleep(0.01)
 
 
+def cpu_s(pid: int) -> float:
+    """User + system CPU seconds of a live process so far (/proc/PID/stat)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) * CLOCK_TICK_S
+
+
 def bare(n: int, ticks: int) -> dict:
-    """The bare lockstep round trip for n robots; returns ticks/s."""
-    keys = t.Keys(t.new_run_id())
+    """The bare lockstep round trip for n robots, secure as a run is; ticks/s and the CPU
+    per tick (µs) of the world and of all robots together while ticking."""
+    secret = security.new_secret()
+    keys = t.Keys(security.run_id_of(secret))
     endpoint = f"tcp/127.0.0.1:{t.free_tcp_port()}"
+    ids = list(range(n))
     children: list[subprocess.Popen] = []
     reading = m.Reading(0, 1.0, 2.0, 0.1, broadcast=(0.0, 0.0))
-    try:
-        with t.Node(t.zenoh_config("router", listen=[endpoint])) as node:
-            pubs = [node.publisher(keys.sensor(i)) for i in range(n)]
-            box = node.inbox([keys.report(i) for i in range(n)], wake_s=0.05)
-            node.declare_alive(keys.world_alive())
-            launched = time.perf_counter()
-            for i in range(n):
-                children.append(subprocess.Popen(
-                    [sys.executable, __file__, "--child", str(i), endpoint, keys.run_id],
-                    stdin=subprocess.DEVNULL))
-            wait_tokens(node, keys, n, 60.0)
-            ready_s = time.perf_counter() - launched
-            start = time.perf_counter()
-            for k in range(ticks):
-                for pub in pubs:
-                    pub.put(m.encode(m.Sensor(k, 0, 0.0, 0.0, 0.0, (reading,)), KEY))
-                deadline = time.monotonic() + 10.0
-                for i in range(n):  # each robot's ring in turn, as the world reads them
-                    while True:
-                        data = box.get(i)
-                        if data is not None and m.decode(data, KEY).tick == k:
-                            break
-                        if time.monotonic() > deadline:
-                            raise RuntimeError(f"bare tick {k}: no reply of robot {i}")
-            elapsed = time.perf_counter() - start
-            stop = m.encode(m.Control(ticks, m.STOP), KEY)
-            for pub in pubs:
-                pub.put(stop)
-    finally:
-        for c in children:
-            try:
-                c.wait(timeout=3.0)
-            except subprocess.TimeoutExpired:
-                c.kill()
-                c.wait()
-    return {"ticks_per_s": ticks / elapsed, "ready_s": ready_s}
+    robot_keys = [security.message_key(secret, i) for i in ids]
+    with tempfile.TemporaryDirectory() as tmp:
+        users = Path(tmp) / "users"
+        users.write_text(security.users_file(secret, ids))
+        access = security.access_control(keys.prefix, ids)
+        try:
+            with t.Node(t.zenoh_config("router", listen=[endpoint], users_file=str(users),
+                                       access=access)) as node:
+                pubs = [node.publisher(keys.sensor(i)) for i in ids]
+                box = node.inbox([keys.report(i) for i in ids], wake_s=0.05)
+                node.declare_alive(keys.world_alive())
+                launched = time.perf_counter()
+                for i in ids:
+                    children.append(subprocess.Popen(
+                        [sys.executable, __file__, "--child", str(i), endpoint, keys.run_id],
+                        stdin=subprocess.PIPE))
+                    children[-1].stdin.write(secret.hex().encode() + b"\n")
+                    children[-1].stdin.close()
+                wait_tokens(node, keys, n, 60.0)
+                ready_s = time.perf_counter() - launched
+                robots0, world0 = sum(cpu_s(c.pid) for c in children), time.process_time()
+                start = time.perf_counter()
+                for k in range(ticks):
+                    for i, pub in enumerate(pubs):
+                        pub.put(m.encode(m.Sensor(k, i, 0.0, 0.0, 0.0, (reading,)),
+                                         robot_keys[i]))
+                    deadline = time.monotonic() + 10.0
+                    for i in ids:  # each robot's ring in turn, as the world reads them
+                        while True:
+                            data = box.get(i)
+                            if data is not None and m.decode(data, robot_keys[i]).tick == k:
+                                break
+                            if time.monotonic() > deadline:
+                                raise RuntimeError(f"bare tick {k}: no reply of robot {i}")
+                elapsed = time.perf_counter() - start
+                world_s = time.process_time() - world0
+                robots_s = sum(cpu_s(c.pid) for c in children) - robots0
+                for i, pub in enumerate(pubs):
+                    pub.put(m.encode(m.Control(ticks, m.STOP), robot_keys[i]))
+        finally:
+            for c in children:
+                try:
+                    c.wait(timeout=3.0)
+                except subprocess.TimeoutExpired:
+                    c.kill()
+                    c.wait()
+    return {"ticks_per_s": ticks / elapsed, "ready_s": ready_s,
+            "world_us": 1e6 * world_s / ticks, "robots_us": 1e6 * robots_s / ticks}
+
+
+def floor(n: int, ticks: int, tuned: bool) -> dict:
+    """:func:`bare` in a fresh process (zenoh reads its runtime settings once per process):
+    with the project's zenoh settings (``tuned``) or zenoh's defaults."""
+    env = dict(os.environ, ZENOH_RUNTIME=t.RUNTIME if tuned else DEFAULT_RUNTIME)
+    out = subprocess.run([sys.executable, __file__, "--floor-child", str(n), str(ticks)],
+                         env=env, check=True, capture_output=True, text=True, cwd=ROOT)
+    return json.loads(out.stdout.splitlines()[-1])
 
 
 # ----------------------------------------------------------------------------- the others
@@ -121,6 +166,48 @@ def engine(cfg, tmp: Path) -> dict:
     with Recorder(tmp / "engine.mcap", cfg, engine="inprocess", force=True) as rec:
         simulate(cfg, rec)
     return {"ticks_per_s": cfg.run.ticks / (time.perf_counter() - start)}
+
+
+def emulator(cfg, tmp: Path) -> dict:
+    start = time.perf_counter()
+    outcome = serve(cfg, tmp / "run.mcap", spawn=True, force=True)  # one file, reused
+    wall = time.perf_counter() - start
+    if outcome.exit_code != 0:
+        raise RuntimeError(f"swarm run failed: {outcome.error}")
+    ticking = wall - outcome.launch_s
+    nan = float("nan")
+    return {"ticks_per_s": cfg.run.ticks / ticking, "launch_s": outcome.launch_s,
+            "rss_mb": max(outcome.robot_peak_rss_mb.values(), default=nan),
+            "pss_mb": max(outcome.robot_pss_mb.values(), default=nan), "wall_s": wall}
+
+
+def paper_end_to_end(tmp: Path) -> float:
+    """Wall seconds of `swarm run` on the paper case as a user runs it."""
+    start = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "swarm", "run",
+                    str(ROOT / "configs" / "hexagon_tracking.toml"), "--out",
+                    str(tmp / "paper.mcap"), "--no-progress", "--force"], check=True,
+                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return time.perf_counter() - start
+
+
+def spread(values: list[float]) -> str:
+    return f"{statistics.median(values):.0f} [{min(values):.0f}-{max(values):.0f}]"
+
+
+def floors_ab(n: int, ticks: int, repeats: int) -> None:
+    """Alternate the default and the tuned floor; print medians and ranges."""
+    runs: dict[bool, list[dict]] = {False: [], True: []}
+    for _ in range(repeats):
+        for tuned in (False, True):
+            runs[tuned].append(floor(n, ticks, tuned))
+    rate = {k: [r["ticks_per_s"] for r in v] for k, v in runs.items()}
+    print(f"{n:>4} {ticks:>6}  default {spread(rate[False])} t/s, world "
+          f"{spread([r['world_us'] for r in runs[False]])} µs, robots "
+          f"{spread([r['robots_us'] for r in runs[False]])} µs per tick | tuned "
+          f"{spread(rate[True])} t/s, world {spread([r['world_us'] for r in runs[True]])} "
+          f"µs, robots {spread([r['robots_us'] for r in runs[True]])} µs | tuned/default "
+          f"{statistics.median(rate[True]) / statistics.median(rate[False]):.2f}", flush=True)
 
 
 def security_ab(n: int, ticks: int, repeats: int, tmp: Path) -> None:
@@ -137,42 +224,40 @@ def security_ab(n: int, ticks: int, repeats: int, tmp: Path) -> None:
           f"insecure {sorted(round(x) for x in rates[False])}", flush=True)
 
 
-def emulator(cfg, tmp: Path) -> dict:
-    start = time.perf_counter()
-    outcome = serve(cfg, tmp / "run.mcap", spawn=True, force=True)  # one file, reused
-    wall = time.perf_counter() - start
-    if outcome.exit_code != 0:
-        raise RuntimeError(f"swarm run failed: {outcome.error}")
-    ticking = wall - outcome.launch_s
-    return {"ticks_per_s": cfg.run.ticks / ticking, "launch_s": outcome.launch_s,
-            "rss_mb": max(outcome.robot_peak_rss_mb.values(), default=float("nan")),
-            "wall_s": wall}
-
-
-def paper_end_to_end(tmp: Path) -> float:
-    """Wall seconds of `swarm run` on the paper case as a user runs it."""
-    start = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "swarm", "run",
-                    str(ROOT / "configs" / "hexagon_tracking.toml"), "--out",
-                    str(tmp / "paper.mcap"), "--no-progress"], check=True,
-                   stdout=subprocess.DEVNULL)
-    return time.perf_counter() - start
+def ticks_for(n: int, ticks: int) -> int:
+    """Fewer ticks for the large swarms, so that the whole bench takes minutes."""
+    return ticks if n <= 50 else max(250, ticks // (2 if n <= 100 else 4))
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--robots", type=int, nargs="+", default=[6, 20, 50, 100])
+    parser.add_argument("--robots", type=int, nargs="+", default=[6, 20, 50, 100, 200])
     parser.add_argument("--ticks", type=int, default=2000)
     parser.add_argument("--no-paper", action="store_true", help="skip the paper case")
+    parser.add_argument("--floors", type=int, metavar="R", default=0,
+                        help="only alternate R default and R tuned floors per N")
     parser.add_argument("--security-ab", type=int, metavar="R", default=0,
                         help="only alternate R secure and R insecure runs per N")
     parser.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
+    parser.add_argument("--floor-child", nargs=2, type=int, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
         robot, endpoint, run_id = args.child
         bare_robot(int(robot), endpoint, run_id)
         return
-    print(f"machine: {os.cpu_count()} cores, Python {sys.version.split()[0]}")
+    if args.floor_child:
+        print(json.dumps(bare(*args.floor_child)))
+        return
+    print(f"machine: {os.cpu_count()} cores, Python {sys.version.split()[0]}, load average "
+          f"{' '.join(f'{x:.1f}' for x in os.getloadavg())}")
+    print(f"zenoh runtimes: floor0 ZENOH_RUNTIME={DEFAULT_RUNTIME} (zenoh's default), floor "
+          f"and run ZENOH_RUNTIME={t.RUNTIME}")
+    if args.floors:
+        print(f"floors, CPU per tick while ticking (medians [ranges] of {args.floors} "
+              "alternated runs)")
+        for n in args.robots:
+            floors_ab(n, ticks_for(n, args.ticks), args.floors)
+        return
     if args.security_ab:
         print(f"{'N':>4} {'ticks':>6} {'secure t/s':>11} {'insecure t/s':>12} "
               f"{'on/off':>9}   (medians of {args.security_ab} alternated runs)")
@@ -180,28 +265,32 @@ def main() -> None:
             for n in args.robots:
                 security_ab(n, args.ticks, args.security_ab, Path(tmp))
         return
-    print(f"{'N':>4} {'ticks':>6} {'engine t/s':>10} {'bare t/s':>9} {'run t/s':>8} "
-          f"{'x real':>7} {'run/bare':>8} {'run/eng':>8} {'launch s':>8} {'RSS MB':>7}")
+    print(f"{'N':>4} {'ticks':>6} {'engine':>7} {'floor0':>7} {'floor':>7} {'run':>6} "
+          f"{'x real':>7} {'run/floor':>9} {'run/eng':>7} {'launch s':>8} {'PSS MB':>7} "
+          f"{'RSS MB':>7}   (ticks/s; floor0: zenoh's defaults)")
     targets = []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         for n in args.robots:
-            ticks = args.ticks if n <= 50 else max(500, args.ticks // 2)
+            ticks = ticks_for(n, args.ticks)
             cfg = config_from_dict(chain(n, duration_s=ticks * 0.01), f"chain{n}")
-            e, b, r = engine(cfg, tmp), bare(n, ticks), emulator(cfg, tmp)
+            e, f0, f = engine(cfg, tmp), floor(n, ticks, False), floor(n, ticks, True)
+            r = emulator(cfg, tmp)
             rt = r["ticks_per_s"] * cfg.run.dt_s
-            ratio = r["ticks_per_s"] / b["ticks_per_s"]
-            print(f"{n:>4} {ticks:>6} {e['ticks_per_s']:>10.0f} {b['ticks_per_s']:>9.0f} "
-                  f"{r['ticks_per_s']:>8.0f} {rt:>7.2f} {ratio:>8.2f} "
-                  f"{r['ticks_per_s'] / e['ticks_per_s']:>8.2f} {r['launch_s']:>8.2f} "
-                  f"{r['rss_mb']:>7.1f}", flush=True)
-            targets.append((f"N={n}: run within 1.3x of bare (run/bare >= 0.77)",
-                            ratio >= 1 / 1.3, f"{ratio:.2f}"))
-            targets.append((f"N={n}: robot RSS <= 35 MB", r["rss_mb"] <= 35,
-                            f"{r['rss_mb']:.1f} MB"))
-            if n == 50:
-                targets.append(("N=50: launch to first tick <= 3 s", r["launch_s"] <= 3,
-                                f"{r['launch_s']:.2f} s"))
+            ratio = r["ticks_per_s"] / f["ticks_per_s"]
+            print(f"{n:>4} {ticks:>6} {e['ticks_per_s']:>7.0f} {f0['ticks_per_s']:>7.0f} "
+                  f"{f['ticks_per_s']:>7.0f} {r['ticks_per_s']:>6.0f} {rt:>7.2f} "
+                  f"{ratio:>9.2f} {r['ticks_per_s'] / e['ticks_per_s']:>7.2f} "
+                  f"{r['launch_s']:>8.2f} {r['pss_mb']:>7.1f} {r['rss_mb']:>7.1f}", flush=True)
+            if n in (6, 20, 50, 100):
+                targets.append((f"N={n}: run within 1.3x of the floor (run/floor >= 0.77)",
+                                ratio >= 0.77, f"{ratio:.2f}"))
+            targets.append((f"N={n}: robot PSS <= 15 MB", r["pss_mb"] <= 15,
+                            f"{r['pss_mb']:.1f} MB"))
+            limit = {50: 2.0, 100: 4.0, 200: 8.0}.get(n)
+            if limit is not None:
+                targets.append((f"N={n}: launch to first tick <= {limit:g} s",
+                                r["launch_s"] <= limit, f"{r['launch_s']:.2f} s"))
             if n == 100:
                 targets.append(("N=100: >= 0.5x real time", rt >= 0.5, f"{rt:.2f}x"))
         if not args.no_paper:
