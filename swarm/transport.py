@@ -59,14 +59,6 @@ ROBUST = {
 }
 MANAGED = ("access_control", "transport/auth")  # set here when a run is secure
 
-# zenoh's internal runtimes (app, acc, tx, rx, net: 6 worker threads by default) all
-# handed over to one runtime with one worker: a message then wakes one zenoh thread per
-# process instead of two or three, which on two cores cuts the CPU per round trip
-# (docs/PERFORMANCE.md, "The floor"). Read by zenoh once, when a process opens its
-# first session; a ZENOH_RUNTIME set by the user wins ("()" is zenoh's default).
-RUNTIME = "(rx: (handover: app), tx: (handover: app), acc: (handover: app), net: (handover: app))"
-os.environ.setdefault("ZENOH_RUNTIME", RUNTIME)
-
 
 def zenoh_config(
     mode: str,
