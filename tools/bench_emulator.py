@@ -53,7 +53,8 @@ from swarm.scenarios import chain
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_RUNTIME = "()"  # zenoh's own runtimes (six worker threads), as a run uses them
-ONE_WORKER = "(rx: (handover: app), tx: (handover: app), acc: (handover: app), net: (handover: app))"
+ONE_WORKER = ("(rx: (handover: app), tx: (handover: app), acc: (handover: app), "
+              "net: (handover: app))")
 CLOCK_TICK_S = 1.0 / os.sysconf("SC_CLK_TCK")
 
 
