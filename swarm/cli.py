@@ -670,9 +670,10 @@ def _serve(cfg, out: Path, progress: bool, **kwargs) -> None:
     log = outcome.log or out
     if outcome.result is not None and outcome.result.summary()["ticks"]:
         print_summary(outcome.result.summary(), log, wall)
-        rss = outcome.robot_peak_rss_mb
+        rss, pss = outcome.robot_peak_rss_mb, outcome.robot_pss_mb
         typer.echo(f"  launch to first tick {outcome.launch_s:.2f} s"
-                   + (f"; robot peak RSS {max(rss.values()):.1f} MB" if rss else ""))
+                   + (f"; per robot: PSS {max(pss.values()):.1f} MB" if pss else "")
+                   + (f", peak RSS {max(rss.values()):.1f} MB" if rss else ""))
     bad = {rid: c for rid, c in outcome.robot_exit_codes.items() if c not in (0, None)}
     if bad and not outcome.error:
         typer.echo(f"warning: robot processes exited with codes {bad}", err=True)
