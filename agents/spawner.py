@@ -5,8 +5,9 @@ a robot runs, reads the config and the secret once, and forks one process per ro
 which then runs :func:`agents.robot.run_robot` as ``python -m agents.robot`` would. A
 robot opens its own zenoh session after the fork; no session (nor any other thread)
 exists here before it, since threads do not survive a fork. Measured: launch to first
-tick ~2x faster, and less private memory per robot, since the imported modules stay
-shared with this process (docs/PERFORMANCE.md, "Launch").
+tick 8-10x faster at N = 50-100 (0.38 s and 0.70 s), and a robot's PSS 5-8 MB instead of
+~15 MB, since the imported modules stay shared with this process (docs/PERFORMANCE.md,
+"Launch").
 
     python -m agents.spawner CONFIG.json --ids 0 1 2 --connect tcp/HOST:PORT --run-id ID
         --logs DIR [--secret -]

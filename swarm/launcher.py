@@ -54,7 +54,7 @@ class Outcome:
 
 class RobotProcesses:
     """The robot processes of one run, forked by one ``python -m agents.spawner`` child
-    (imports and config read once: launch ~2x faster, docs/PERFORMANCE.md "Launch"),
+    (imports and config read once: launch 8-10x faster, docs/PERFORMANCE.md "Launch"),
     which reports each robot's PID and exit code on its stdout and stops them when told
     (SIGTERM to the spawner). Every process is tracked by PID."""
 
