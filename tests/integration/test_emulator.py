@@ -154,6 +154,9 @@ def test_run_equals_simulate_on_shipped_configs(tmp_path: Path, path: Path) -> N
     assert outcome.exit_code == 0, outcome.error
     assert outcome.result.summary()["ticks"] == 500
     assert all(code == 0 for code in outcome.robot_exit_codes.values())
+    # every robot's memory was sampled; forked robots share pages: PSS well under RSS
+    assert set(outcome.robot_pss_mb) == set(outcome.robot_peak_rss_mb) == set(cfg.ids)
+    assert all(0 < outcome.robot_pss_mb[r] < outcome.robot_peak_rss_mb[r] for r in cfg.ids)
     assert_same_trajectories(tmp_path / "run.mcap", simulate_log(cfg, tmp_path / "sim.mcap"),
                              cfg.ids)
     counters = outcome.result.counters
@@ -227,13 +230,15 @@ def test_world_and_robots_started_by_hand(tmp_path: Path) -> None:
 # ----------------------------------------------------------------------------- shutdown
 def test_normal_end_leaves_no_process(tmp_path: Path) -> None:
     proc, robots, log = start_running(tmp_path, ticks_s=2.0)
+    spawner = children(proc.pid)
+    assert len(spawner) == 1
     try:
         code, out, err = finish(proc, timeout=60)
         assert code == 0, err
         assert "done: 200 ticks" in out
-        assert not [pid for pid in robots if alive(pid)]
+        assert not [pid for pid in robots + spawner if alive(pid)]
     finally:
-        kill_all(robots)
+        kill_all(robots + spawner)
     assert formation_report(log)["complete"]
 
 
