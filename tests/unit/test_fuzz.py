@@ -2,7 +2,9 @@
 
 Mutations of the shipped configs (deleted keys, changed types, NaN/inf/huge numbers
 and huge integers, deep nesting, unicode and byte garbage, other encodings) go through
-``validate`` and a short ``simulate``; corruptions of a real log (truncation, flipped
+``validate`` and a short ``simulate``; so do hostile ``--set`` overrides (keys of the
+shipped configs, mangled keys and garbage, with hostile TOML or raw text as values) and
+hostile values of ``simulate``'s own options; corruptions of a real log (truncation, flipped
 and zeroed bytes) through ``inspect``, ``export`` and ``plot``. Every command must
 exit 0 or 2 (1 only for the documented run-time fault, a state gone non-finite), never
 print a traceback, and never replace a file that existed.
@@ -170,6 +172,63 @@ def test_mutated_configs_simulate_cleanly(blob: bytes, tmp_path: Path) -> None:
     again = invoke("simulate", cfg, "--out", sentinel, "--set", "run.duration_s=0.2")
     check_exit(again)  # exit 2 whatever the config: the log exists
     assert sentinel.read_bytes() == b"an earlier log"
+
+
+# ----------------------------------------------------------------------------- --set, options
+SET_KEYS = sorted({".".join(map(str, where)) for path in SHIPPED
+                   for where, _ in _paths(tomllib.loads(path.read_text()))})
+RAW_TEXT = st.one_of(
+    st.text(max_size=30),  # anything at all, as a shell would pass it
+    st.integers(1, 3000).map(lambda n: "[" * n + "]" * n),  # deep nesting
+    st.sampled_from(["nan", "-inf", "1e999", "5e-324", "0x10", "1_000", "１", "²", "true",
+                     "1979-05-27T00:00:00", "{a = 1}", "'", '"', "[1,", "=", ""]),
+)
+
+
+@st.composite
+def set_override(draw) -> str:
+    """One ``--set KEY=VALUE``: a key of the shipped configs, sometimes mangled or
+    garbage, and a value that is TOML of a hostile value or raw text."""
+    key = draw(st.one_of(st.sampled_from(SET_KEYS), st.sampled_from(SET_KEYS).map(
+        lambda k: k + draw(st.sampled_from([".a", ".0", "..", ".²", "[0]", " "]))),
+        st.tuples(st.sampled_from(["emulator.zenoh.", "controller.params."]),  # open tables
+                  st.text(min_size=1, max_size=8)).map("".join),
+        st.text(max_size=12)))
+    value = draw(st.one_of(HOSTILE.map(toml_value), RAW_TEXT))
+    return f"{key}={value}" if draw(st.integers(0, 9)) else draw(st.text(max_size=12))
+
+
+@fuzz(150)
+@given(sets=st.lists(set_override(), min_size=1, max_size=3))
+def test_hostile_set_values_validate_cleanly(sets: list[str]) -> None:
+    result = invoke("validate", SHIPPED[0], *sum((["--set", s] for s in sets), []))
+    assert result.exception is None or isinstance(result.exception, SystemExit)
+    check_exit(result)
+
+
+OPTION_VALUE = st.one_of(st.floats(allow_nan=True, allow_infinity=True).map(repr),
+                         st.integers(-(2**70), 2**70).map(str), RAW_TEXT)
+
+
+@fuzz(40)
+@given(data=st.data())
+def test_hostile_options_simulate_cleanly(data, tmp_path: Path) -> None:
+    """simulate's own options and a --set, each with a hostile value, on a short run;
+    the output is written only on success and nothing else is touched."""
+    options = data.draw(st.lists(st.sampled_from(
+        ["--delay-ms", "--jitter-ms", "--loss", "--seed", "--speed", "--live-port"]),
+        min_size=1, max_size=3, unique=True))
+    args = sum(([o, data.draw(OPTION_VALUE)] for o in options), [])
+    args += ["--set", data.draw(set_override())]
+    out = tmp_path / "opts" / "run.mcap"
+    out.parent.mkdir(exist_ok=True)
+    for stale in out.parent.iterdir():
+        stale.unlink()
+    result = invoke("simulate", SHIPPED[0], "--out", out, "--set", "run.duration_s=0.2",
+                    *args)
+    assert result.exception is None or isinstance(result.exception, SystemExit)
+    check_exit(result, (0, 1, 2))
+    assert out.exists() == (result.exit_code == 0)
 
 
 # ----------------------------------------------------------------------------- damaged logs
