@@ -137,6 +137,8 @@ def simulate(config: Config, recorder: Recorder | None = None, *, keep_poses: bo
             if recorder is not None:
                 recorder.tick(k, world.poses, refs, outs, errors, rms_series[k], applied,
                               None if links is None else links.states)
+                if k % 100 == 0:  # /stats as the emulator's world records it
+                    recorder.stats(k, faults.stats(links))
             if applied is None:
                 world.advance([o.v for o in outs], [o.omega for o in outs])
             else:
@@ -145,6 +147,8 @@ def simulate(config: Config, recorder: Recorder | None = None, *, keep_poses: bo
                          for i, o in enumerate(outs)]
             if progress is not None and k % 100 == 0:
                 progress(k, ticks)
+    if recorder is not None:
+        recorder.stats(max(k - 1, 0), faults.stats(links))
     return RunResult(t=t[:k], dt_s=config.run.dt_s, rms=rms_series[:k],
                      final_poses=world.poses[:n].copy(),
                      threshold=config.record.settle_threshold,
@@ -198,6 +202,12 @@ class Faults:
         if not self.held:
             return {}
         return {"faults": len(self.held), "held_robots": sorted(self.ids[i] for i in self.held)}
+
+    def stats(self, links) -> dict:
+        """The log's /stats counters: the links' totals (impaired runs) and the faults,
+        under the emulator's names."""
+        return {**({} if links is None else links.totals()), "faults": len(self.held),
+                "held_robots": sorted(self.ids[i] for i in self.held)}
 
     def _event(self, k: int, level: str, text: str) -> None:
         if self.recorder is not None:

@@ -304,8 +304,9 @@ def _threshold(info: LogInfo) -> float:
 
 
 def last_counters(path: str | Path) -> tuple[float, dict] | None:
-    """(time, counters) of the last /stats message (swarm run logs: every 100 ticks and
-    at the end), or None if the log has none."""
+    """(time, counters) of the last /stats message (every 100 ticks and at the end, in
+    both engines' logs), or None if the log has none (e.g. written before simulate
+    recorded it)."""
     last = None
     for _, t, msg in iter_json(path, ["/stats"]):
         if isinstance(msg.get("counters"), dict):

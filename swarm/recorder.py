@@ -19,7 +19,7 @@ Topics (log time = publish time = simulated time, ns from t = 0):
                                built-in laws: rho, phi, alpha, theta_err, z, v_bar,
                                omega_bar)
 - ``/formation/error``         JSON swarm.FormationError {rms, errors[]} (errors in robot order)
-- ``/stats``                   JSON swarm.Stats: counters (transport, drops), when given
+- ``/stats``                   JSON swarm.Stats: counters (links, faults; run: transport too)
 With ``live`` (swarm.live) the same channels also go to a Foxglove WebSocket server,
 with the simulated time broadcast every tick.
 Metadata records: ``config`` (the validated TOML as JSON), ``run`` (seed, engine,

@@ -158,6 +158,9 @@ class _Tape:
     def event(self, k, level, message):
         pass
 
+    def stats(self, k, counters):
+        pass
+
 
 @dataclass
 class Trace:

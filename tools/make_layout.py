@@ -4,15 +4,15 @@
     python tools/make_layout.py --config my.toml --out my.json
     python tools/make_layout.py --links --out impaired.json
 
-Every panel is filled by every `swarm run` log, default or with impaired links, and by
-the live view (`--live`): a top-down 3D view following the virtual leader (/scene,
-/robots/poses, /reference/pose), the /log events, the formation RMS, each robot's
-position error, and in tabs the controller telemetry (rho, alpha, z), the commands
-(v, omega) and the counters (/stats: the latest as a tree, the losses over time). A
-robot has the colour of its arrow in the 3D view in every plot, and every plot has its
-legend. ``--links`` adds a tab with each robot's view age and losses of its first
-in-edge, which only runs with impaired links write (/robots/<id>/links). Built with
-foxglove-sdk's layout types, so the JSON follows Foxglove's own format.
+Every panel is filled by every log of `swarm run` and `swarm simulate`, default or with
+impaired links, and by the live view (`--live`): a top-down 3D view following the
+virtual leader (/scene, /robots/poses, /reference/pose), the /log events, the formation
+RMS, each robot's position error, and in tabs the controller telemetry (rho, alpha, z),
+the commands (v, omega) and the counters (/stats: the latest as a tree, the losses over
+time). A robot has the colour of its arrow in the 3D view in every plot, and every plot
+has its legend. ``--links`` adds a tab with each robot's view age and losses of its
+first in-edge, which only runs with impaired links write (/robots/<id>/links). Built
+with foxglove-sdk's layout types, so the JSON follows Foxglove's own format.
 """
 
 from __future__ import annotations
@@ -80,9 +80,9 @@ def build(robots: list[int], links: bool = False) -> L.Layout:
     commands = column(per_robot("v (m/s) per robot", robots, "/robots/{r}/command.v"),
                       per_robot("omega (rad/s) per robot", robots, "/robots/{r}/command.omega"))
     counters = column(
-        L.RawMessagesPanel(title="Counters, latest (swarm run)", config=L.RawMessagesConfig(
+        L.RawMessagesPanel(title="Counters, latest", config=L.RawMessagesConfig(
             topic_path="/stats.counters", expansion="all")),
-        plot("Losses and faults over time (swarm run)",
+        plot("Losses and faults over time",
              [series(f"/stats.counters.{c}", c) for c in COUNTERS]))
     tabs = [L.TabItem(title="Controller", content=controller),
             L.TabItem(title="Commands", content=commands),

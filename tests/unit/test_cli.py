@@ -14,6 +14,7 @@ from cli_helpers import PNG_MAGIC, clean_failure, invoke
 
 from swarm import __version__
 from swarm.cli import app
+from swarm.logfile import iter_json, last_counters
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = ROOT / "configs"
@@ -168,6 +169,24 @@ def run_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
+def test_simulate_records_its_counters_as_swarm_run_does(tmp_path: Path) -> None:
+    """/stats every 100 ticks and at the end; the last holds the links' totals the
+    summary prints, and the faults, under the emulator's names."""
+    out = tmp_path / "lossy.mcap"
+    result = invoke("simulate", TRACKING, "--set", "run.duration_s=2", "--loss", "0.3",
+                    "--out", out)
+    assert result.exit_code == 0, result.output
+    stats = [msg["counters"] for _, _, msg in iter_json(out, ["/stats"])]
+    assert len(stats) == TICKS // 100 + 1
+    t, last = last_counters(out)
+    assert t == pytest.approx((TICKS - 1) * DT)
+    assert last["faults"] == 0 and last["held_robots"] == []
+    links = last["links"]
+    assert links["sent"] == links["delivered"] + links["lost"] + links["in_flight"] > 0
+    assert f"{links['lost']} of {links['sent']} lost" in invoke("inspect", out).stdout
+    assert stats[0]["links"]["sent"] < links["sent"]  # a count over time, not one total
+
+
 def test_simulate_writes_an_mcap(run_log: Path) -> None:
     assert run_log.read_bytes()[:8] == b"\x89MCAP0\r\n"
 
@@ -225,9 +244,10 @@ def test_inspect_json(run_log: Path) -> None:
     for rid in range(N):
         for kind in ("command", "telemetry"):
             assert topics[f"/robots/{rid}/{kind}"] == TICKS
-    per_tick = {t: n for t, n in topics.items() if t not in ("/log", "/scene")}
+    per_tick = {t: n for t, n in topics.items() if t not in ("/log", "/scene", "/stats")}
     assert set(per_tick.values()) == {TICKS}, topics
     assert abs(topics["/scene"] - 2 * 10) <= 1  # record.scene_rate_hz = 10 over 2 s
+    assert topics["/stats"] == TICKS // 100 + 1  # every 100 ticks and the last, as swarm run
     assert report["messages"] == sum(topics.values())
     assert report["messages"] >= TICKS * (2 + 2 * N)
     # the first message is at t = 0, the last at the last tick

@@ -49,6 +49,9 @@ class Tape:
             **{f: np.array([d[f] for d in named]) for f in named[0]},
         })
 
+    def stats(self, k, counters):
+        pass
+
     def col(self, name):
         return np.array([r[name] for r in self.rows])
 

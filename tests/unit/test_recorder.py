@@ -72,7 +72,7 @@ def test_schemas(run):
     expect = {"/tf": "foxglove.FrameTransforms", "/robots/poses": "foxglove.PosesInFrame",
               "/reference/pose": "foxglove.PoseInFrame",
               "/scene": "foxglove.SceneUpdate", "/log": "foxglove.Log",
-              "/formation/error": "swarm.FormationError"}
+              "/formation/error": "swarm.FormationError", "/stats": "swarm.Stats"}
     for i in IDS:
         expect.update({f"/robots/{i}/command": "swarm.Command",
                        f"/robots/{i}/telemetry": "swarm.Telemetry"})
