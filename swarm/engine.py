@@ -154,7 +154,7 @@ def simulate(config: Config, recorder: Recorder | None = None, *, keep_poses: bo
                      threshold=config.record.settle_threshold,
                      poses=None if poses is None else poses[:k], interrupted=interrupted,
                      counters={**({} if links is None else links.totals()),
-                               **faults.counters()}, error=error)
+                               **(faults.counters() if faults.held else {})}, error=error)
 
 
 class Faults:
@@ -198,16 +198,13 @@ class Faults:
         return self.HELD
 
     def counters(self) -> dict:
-        """For the summary, once a robot was held: as the emulator's world counts them."""
-        if not self.held:
-            return {}
+        """The faults, as the emulator's world counts them (for the summary: only once a
+        robot was held)."""
         return {"faults": len(self.held), "held_robots": sorted(self.ids[i] for i in self.held)}
 
     def stats(self, links) -> dict:
-        """The log's /stats counters: the links' totals (impaired runs) and the faults,
-        under the emulator's names."""
-        return {**({} if links is None else links.totals()), "faults": len(self.held),
-                "held_robots": sorted(self.ids[i] for i in self.held)}
+        """The log's /stats counters: the links' totals (impaired runs) and the faults."""
+        return {**({} if links is None else links.totals()), **self.counters()}
 
     def _event(self, k: int, level: str, text: str) -> None:
         if self.recorder is not None:
