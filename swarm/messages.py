@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import functools
 import struct
+from _operator import _compare_digest  # hmac's constant-time compare, without OpenSSL
 from typing import NamedTuple
 
 from swarm.errors import SwarmError
@@ -289,7 +290,7 @@ def decode(data: bytes, key: bytes) -> Message:
     if version != VERSION:
         raise WrongVersion(f"version {version}, expected {VERSION}")
     view = memoryview(data)
-    if tag(key, view[:-TAG_BYTES]) != bytes(view[-TAG_BYTES:]):
+    if not _compare_digest(tag(key, view[:-TAG_BYTES]), bytes(view[-TAG_BYTES:])):
         raise Forged("tag does not match the key")
     body = view[_HEADER.size:-TAG_BYTES]
     if kind == KIND_SENSOR:
