@@ -65,7 +65,7 @@ LiveOpt = Annotated[bool, typer.Option(
     "log's channels and the simulated time; the log is the same.")]
 LivePortOpt = Annotated[int | None, typer.Option(
     "--live-port", help="Port of --live (default 8765; 0: any free port, printed).",
-    show_default=False)]
+    min=0, max=65535, show_default=False)]
 LiveHostOpt = Annotated[str | None, typer.Option(
     "--live-host", help="Address --live listens on (default 127.0.0.1: this machine only; "
     "another one shows the run to whoever can reach it).", show_default=False)]
@@ -367,8 +367,9 @@ def simulate(
     live_port: LivePortOpt = None,
     live_host: LiveHostOpt = None,
     speed: Annotated[float | None, typer.Option(
-        "--speed", help="With --live: simulated seconds per wall second (default 1); "
-        "without --live a run goes as fast as it can.", show_default=False)] = None,
+        "--speed", help="With --live: simulated seconds per wall second (default 1, "
+        "0.001-1000 as emulator.speed); without --live a run goes as fast as it can.",
+        show_default=False)] = None,
     force: ForceOpt = False,
 ) -> None:
     """Run a config in one process (the in-process engine) and write its MCAP log."""
@@ -379,8 +380,9 @@ def simulate(
 
     cfg = _load(config, set_, seed, delay_ms, jitter_ms, loss)
     view = live_options(live, live_port, live_host)
-    if speed is not None and (view is None or not speed > 0):
-        raise SwarmError("--speed paces a live view: add --live, and give a speed > 0")
+    if speed is not None and (view is None or not 1e-3 <= speed <= 1000.0):
+        raise SwarmError(f"--speed paces a live view: add --live, and give a speed > 0 "
+                         f"(found {speed!r}, expected 0.001 to 1000, as emulator.speed)")
     pace = wall_clock_pacer(cfg.run.dt_s, speed or 1.0) if view else None
     check_output(out, force=force, inputs=[(config, "the config file")])
     bar = _Progress(cfg.run.ticks, cfg.run.dt_s, progress and sys.stderr.isatty())
@@ -453,7 +455,8 @@ def inspect(
 
 
 def _count(value) -> bool:
-    return type(value) is int
+    """A count as the world writes it (a foreign or forged log may hold anything)."""
+    return type(value) is int and 0 <= value < 2**63
 
 
 # the counters of the emulator's world (swarm.world.World.summary_counters), by line

@@ -278,3 +278,22 @@ def test_sweep_csv_prints_settling_times_as_ticks(tmp_path: Path) -> None:
                                        "ok": True, "error": None, "engine": "inprocess"}
     [back] = list(csv.DictReader(write_csv([row], tmp_path / "s.csv").open()))
     assert back["settling_time_s"] == "59.55" and back["final_rms"] == repr(1 / 3)
+
+
+@pytest.mark.parametrize("lost", [10**400, -5, 2**63, 1.5, "7"])
+def test_forged_counters_are_shown_as_they_are_never_computed_with(lost, tmp_path) -> None:
+    """A /stats written by someone else: a count that is no count the world writes is
+    printed among the other counters, never used in a percentage (10**400 / 1 overflows)."""
+    log = tmp_path / "forged.mcap"
+    with log.open("wb") as f:
+        w = Writer(f)
+        w.start()
+        channel = w.register_channel("/stats", "json",
+                                     w.register_schema("swarm.Stats", "jsonschema", b"{}"))
+        counters = {"links": {"sent": 1, "delivered": 0, "lost": lost, "duplicates": 0,
+                              "in_flight": 0}}
+        w.add_message(channel, 0, json.dumps({"counters": counters}).encode(), 0)
+        w.finish()
+    result = invoke("inspect", log)
+    assert result.exit_code == 0 and result.exception is None, result.output
+    assert "other counters: links" in result.stdout

@@ -98,7 +98,9 @@ def test_a_taken_port_fails_cleanly_before_the_log_exists(tmp_path: Path) -> Non
     (["--live-port", "9000"], "add --live"),
     (["--live-host", "127.0.0.1"], "add --live"),
     (["--speed", "2"], "add --live"),
-    (["--live", "--live-port", "0", "--speed", "0"], "speed > 0")])
+    (["--live", "--live-port", "0", "--speed", "0"], "speed > 0"),
+    (["--live", "--live-port", "0", "--speed", "1e-300"], "expected 0.001 to 1000"),
+    (["--live", "--live-port", "0", "--speed", "nan"], "expected 0.001 to 1000")])
 def test_simulate_refuses_live_options_that_make_no_sense(args, needle, tmp_path) -> None:
     out = tmp_path / "run.mcap"
     result = invoke("simulate", TRACKING, "--out", out, "--set", "run.duration_s=0.1", *args)
@@ -110,3 +112,11 @@ def test_run_and_world_refuse_a_live_port_without_live(tmp_path: Path) -> None:
     for command in ("run", "world"):
         result = invoke(command, TRACKING, "--out", tmp_path / "r.mcap", "--live-port", "1")
         clean_failure(result, "add --live")
+
+
+@pytest.mark.parametrize("port", ["-1", "65536", "70000"])
+def test_a_live_port_out_of_range_is_a_usage_error(port: str, tmp_path: Path) -> None:
+    result = invoke("simulate", TRACKING, "--out", tmp_path / "r.mcap", "--live",
+                    "--live-port", port)
+    assert result.exit_code == 2 and "Traceback" not in result.output
+    assert "--live-port" in result.output and not (tmp_path / "r.mcap").exists()
