@@ -120,11 +120,17 @@ def _config(metadata: dict) -> dict:
 
 
 def _leader(metadata: dict) -> int | None:
-    """The run's leader, from its recorded config (None when that cannot be read)."""
+    """The run's leader, from its recorded config (None when that cannot be read). The
+    law does not choose the leader: its name is left out, so that reading a log never
+    imports the module a log names."""
     from swarm.config import config_from_dict
 
+    raw = _config(metadata)
+    ctl = raw.get("controller")
+    if isinstance(ctl, dict):
+        raw = {**raw, "controller": {k: v for k, v in ctl.items() if k not in ("law", "params")}}
     try:
-        return config_from_dict(_config(metadata)).leader_id
+        return config_from_dict(raw).leader_id
     except (SwarmError, ValueError, TypeError, KeyError, StopIteration):
         return None
 

@@ -144,3 +144,23 @@ def test_titles_are_plain_text(complete: Path, figure, tmp_path: Path) -> None:
     result = invoke("plot", complete, "--out", out, "--title", "a $\\x$")
     assert result.exit_code == 0, result.output
     assert out.read_bytes()[:8] == PNG_MAGIC
+
+
+def test_reading_a_log_never_imports_the_law_it_names(tmp_path: Path, monkeypatch) -> None:
+    """The leader comes from the recorded config without resolving its law: a module
+    named there (here one that leaves a mark when imported) is not imported."""
+    import json
+    import sys
+    import tomllib
+
+    from swarm.plotting import _leader
+
+    mark = tmp_path / "imported"
+    (tmp_path / "marks_on_import.py").write_text(
+        f"open({str(mark)!r}, 'w').close()\nclass Law: pass\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    raw = tomllib.loads((Path(__file__).resolve().parents[2] / "configs" /
+                         "hexagon_tracking.toml").read_text())
+    raw["controller"]["law"] = "marks_on_import:Law"
+    assert _leader({"config": {"json": json.dumps(raw)}}) == 0
+    assert not mark.exists() and "marks_on_import" not in sys.modules
