@@ -17,7 +17,7 @@ from typing import Annotated, Literal
 import typer
 
 from swarm import __version__
-from swarm.errors import LogError, OutputError, SwarmError
+from swarm.errors import ConfigError, LogError, OutputError, SwarmError
 from swarm.interrupts import StopFlag
 
 app = typer.Typer(
@@ -260,7 +260,14 @@ def new(
         raise SwarmError(f"--size: found {size!r}, expected a number in (0, 1e4] m")
     check_output(out, force=force)
     text = new_config(robots, shape, topology, seed, reference, size)
-    config_from_dict(parse_toml(text), out.name)  # what it writes validates
+    try:  # what it writes validates; if not, the options asked for too much
+        config_from_dict(parse_toml(text), out.name)
+    except ConfigError as exc:
+        problems = str(exc).splitlines()
+        more = f" and {len(problems) - 1} more" if len(problems) > 1 else ""
+        raise SwarmError(f"--robots {robots} --shape {shape} --size {size:g}: the config "
+                         f"would not be valid ({problems[0].split(': ', 1)[-1]}{more}); "
+                         "nothing written, use a smaller --size") from None
     written = write_file(out, lambda p: p.write_text(text), force=force)
     typer.echo(f"wrote {written} ({robots} robots, {shape}, {topology}, {reference}); "
                f"next: swarm validate {written}")

@@ -137,9 +137,8 @@ class EmulatorSpec:
     on_timeout: str = "abort"  # abort | hold
     mode: str = "lockstep"  # lockstep: the world is the clock; realtime: the wall clock is
     speed: float = 1.0  # realtime: simulated seconds per wall second
-    secure: bool = True  # authentication and access control of the run's zenoh traffic
-    zenoh: dict[str, Any] = field(default_factory=dict)  # raw zenoh json5 settings
     secure: bool = True  # per-robot credentials, access control, sealed messages
+    zenoh: dict[str, Any] = field(default_factory=dict)  # raw zenoh json5 settings
 
 
 @dataclass(frozen=True)

@@ -146,6 +146,8 @@ def test_swarm_new_is_seeded_and_never_overwrites(tmp_path):
     (["--topology", "mesh"], "--topology: found 'mesh'"),
     (["--reference", "circle"], "--reference: found 'circle'"),
     (["--size", "nan"], "--size: found nan"),
+    (["--robots", "1000", "--shape", "line", "--size", "1e4"],
+     "the config would not be valid (robots[100].pose[0]: found -1000005.877"),
 ])
 def test_swarm_new_names_a_bad_option(args, needle, tmp_path):
     result = invoke("new", "--out", tmp_path / "x.toml", *args)
