@@ -485,6 +485,10 @@ class Lockstep(World):
                 now = time.monotonic()
                 for j, s in enumerate(self.slots):
                     if not s.got and now - resent[j] > RESEND_S:
+                        for data in iter(lambda j=j: self._inbox.poll(j), None):
+                            self._take(k, j, data)  # its answer may be waiting unread
+                        if s.got:
+                            continue
                         resent[j] = now
                         self.resent += 1
                         self._sensor_pub[j].put(self._sent[j])

@@ -371,6 +371,41 @@ def test_a_stalled_robot_is_held_then_taken_back(tmp_path: Path) -> None:
     assert result.result.rms[-1] < 0.05
 
 
+def test_a_stall_resends_only_to_the_robot_that_is_silent(tmp_path: Path) -> None:
+    """Robot 0 SIGSTOPped for 1.6 s at tick 300 (lockstep, barrier timeout 5 s): while the
+    barrier waits on it, the others' reports are already in, so only robot 0 gets its
+    Sensor again (every 0.5 s: about three times), not every robot after it."""
+    cfg = load_config(TRACKING, ["run.duration_s=5"])
+    config_json = tmp_path / "config.json"
+    config_json.write_text(json.dumps(cfg.raw))
+    secret_file, secret = tmp_path / "s", security.new_secret()
+    security.write_secret_file(secret_file, secret)
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    robots: dict[int, subprocess.Popen] = {}
+    resume = threading.Timer(1.6, lambda: os.kill(robots[0].pid, signal.SIGCONT))
+
+    def progress(k: int, total: int) -> None:
+        if k == 300:
+            os.kill(robots[0].pid, signal.SIGSTOP)
+            resume.start()
+
+    thread, outcome, listening = world_thread(cfg, tmp_path, endpoint, secret, progress)
+    try:
+        assert listening.wait(30)
+        robots.update(robots_by_hand(config_json, endpoint, secret_file, tmp_path))
+        thread.join(timeout=120)
+        assert not thread.is_alive()
+    finally:
+        resume.cancel()
+        if 0 in robots and robots[0].poll() is None:
+            os.kill(robots[0].pid, signal.SIGCONT)  # never leave it stopped
+        codes = stop_all(robots)
+    [result] = outcome
+    assert result.exit_code == 0, result.error
+    assert codes == dict.fromkeys(IDS, 0)
+    assert 1 <= result.result.counters["sensors_resent"] <= 4, result.result.counters
+
+
 def test_idle_connections_do_not_lock_robots_out(tmp_path: Path) -> None:
     """150 TCP connections that never speak, opened on the world's port before its robots
     start: they would take zenoh's default 100 pending slots for 10 s each and every
