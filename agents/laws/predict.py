@@ -118,13 +118,15 @@ class Predictor:
         if not heard or cmd_tick > heard[-1][0]:
             heard.append((cmd_tick, v, omega))
         points = [heard[-1]]
+        tail = []  # the commands heard since the oldest point (and one before): newest first
         for entry in reversed(heard):
+            tail.append(entry)
             if len(points) == self.order:
                 break
             if points[-1][0] - entry[0] >= span:
                 points.append(entry)
-        pv = _fitting(heard, points, 1, self.fit_tol)
-        pw = _fitting(heard, points, 2, self.fit_tol)
+        pv = _fitting(tail, points, 1, self.fit_tol)
+        pw = _fitting(tail, points, 2, self.fit_tol)
         t0 = points[0][0]
         return lambda lag: (_newton(pv, 1, t0 + lag), _newton(pw, 2, t0 + lag))
 
