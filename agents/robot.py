@@ -40,6 +40,14 @@ from swarm.links import RobotLinks, neighbors
 
 EXIT_OK, EXIT_ERROR, EXIT_REFUSED, EXIT_WORLD_GONE = 0, 1, 2, 3
 HELLO_EVERY_S = 0.25
+# A robot's zenoh runtimes (rx, tx, acc, net) handed over to its app runtime: a robot's
+# session carries one message each way per tick, and fewer threads woken per message
+# cut a robot's CPU per tick by 10-15 % (docs/PERFORMANCE.md, "The floor"). Only the
+# robots: the world's router, which puts N messages in a burst every tick, keeps
+# zenoh's defaults. A ZENOH_RUNTIME set by the user wins (zenoh reads it once, when a
+# process opens its first session).
+ROBOT_RUNTIME = ("(rx: (handover: app), tx: (handover: app), acc: (handover: app), "
+                 "net: (handover: app))")
 
 
 class Law:
@@ -274,6 +282,7 @@ def run_robot(config: Config, robot_id: int, connect: list[str], run_id: str,
     from swarm.transport import Counters, Keys, Node, receive, zenoh_config
 
     say = say or (lambda text: print(text, file=sys.stderr, flush=True))
+    os.environ.setdefault("ZENOH_RUNTIME", ROBOT_RUNTIME)  # read by zenoh's first session
     instance = int.from_bytes(os.urandom(4), "little") | 1
     realtime = config.emulator.mode == "realtime"
     logic = (RealtimeLogic if realtime else RobotLogic)(config, robot_id, instance)

@@ -2,7 +2,7 @@
 
     python tools/bench_emulator.py                       # N = 6, 20, 50, 100, 200; paper case
     python tools/bench_emulator.py --robots 6 20 --ticks 1000 --no-paper
-    python tools/bench_emulator.py --floors 5 --robots 6 20       # zenoh default vs 1 worker
+    python tools/bench_emulator.py --floors 5 --robots 6 20       # floor0 vs floor
     python tools/bench_emulator.py --security-ab 6 --robots 6 20 --ticks 2000
 
 For each N (a chain 0 <- 1 <- ... <- N-1, tracking reference, dt = 0.01 s):
@@ -12,9 +12,10 @@ For each N (a chain 0 <- 1 <- ... <- N-1, tracking reference, dt = 0.01 s):
           one Sensor per robot per tick, each robot answers with one Report, both sides
           reading through transport.Inbox — but no control, no relay of broadcasts and
           no logging: the floor the emulator can approach. Measured twice, each in a
-          process of its own: with zenoh's default runtimes, as a run uses them
-          (``floor``), and with all of zenoh's runtimes handed over to one worker thread
-          (ONE_WORKER: ``floor1w``; not the project's default, docs/PERFORMANCE.md);
+          process of its own: with zenoh's runtimes as a run sets them (the world's
+          zenoh defaults, each robot's runtimes on one worker: agents.robot.ROBOT_RUNTIME;
+          ``floor``), and with zenoh's defaults in every process (``floor0``: the floor
+          of the rounds before robots ran on one worker, docs/PERFORMANCE.md);
 - run:    the emulator (swarm.launcher.serve: world + one process per robot).
 It prints ticks/s, the real-time factor, run/floor and run/engine, the time from launch
 to the first tick and the robots' memory: PSS (proportional set size: the shared pages
@@ -24,7 +25,7 @@ paper case end to end (`swarm run configs/hexagon_tracking.toml`, 6,000 ticks, l
 and shutdown included) and the targets with PASS/MISS. The floors also give the CPU per
 tick of the world and of all robots together while ticking.
 
-``--floors R`` alternates R default and R one-worker floors per N instead; ``--security-ab
+``--floors R`` alternates R floor0 and R floor runs per N instead; ``--security-ab
 R`` alternates R secure and R insecure runs of the emulator (emulator.secure = true /
 false) per N: the cost of logins, access control and sealed messages. Both print
 medians and ranges. Traffic stays on 127.0.0.1; every child is ended by PID.
@@ -42,6 +43,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from agents.robot import ROBOT_RUNTIME
 from swarm import messages as m
 from swarm import security
 from swarm import transport as t
@@ -52,15 +54,14 @@ from swarm.recorder import Recorder
 from swarm.scenarios import chain
 
 ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_RUNTIME = "()"  # zenoh's own runtimes (six worker threads), as a run uses them
-ONE_WORKER = ("(rx: (handover: app), tx: (handover: app), acc: (handover: app), "
-              "net: (handover: app))")
+DEFAULT_RUNTIME = "()"  # zenoh's own runtimes (six worker threads) in every process
 CLOCK_TICK_S = 1.0 / os.sysconf("SC_CLK_TCK")
 
 
 # ----------------------------------------------------------------------------- the floor
 def bare_robot(robot: int, endpoint: str, run_id: str) -> None:
     """Child: log in with the secret on stdin; answer each Sensor with one Report."""
+    os.environ.setdefault("ZENOH_RUNTIME", ROBOT_RUNTIME)  # as agents.robot.run_robot
     secret = security.parse_secret(sys.stdin.readline(), "standard input")
     key = security.message_key(secret, robot)
     keys = t.Keys(run_id)
@@ -154,10 +155,12 @@ def bare(n: int, ticks: int) -> dict:
             "world_us": 1e6 * world_s / ticks, "robots_us": 1e6 * robots_s / ticks}
 
 
-def floor(n: int, ticks: int, tuned: bool) -> dict:
+def floor(n: int, ticks: int, defaults: bool) -> dict:
     """:func:`bare` in a fresh process (zenoh reads its runtime settings once per process):
-    with zenoh's runtimes on one worker (``tuned``) or zenoh's defaults."""
-    env = dict(os.environ, ZENOH_RUNTIME=ONE_WORKER if tuned else DEFAULT_RUNTIME)
+    zenoh's runtimes as a run sets them, or zenoh's defaults everywhere (``defaults``)."""
+    env = {k: v for k, v in os.environ.items() if k != "ZENOH_RUNTIME"}
+    if defaults:
+        env["ZENOH_RUNTIME"] = DEFAULT_RUNTIME
     out = subprocess.run([sys.executable, __file__, "--floor-child", str(n), str(ticks)],
                          env=env, check=True, capture_output=True, text=True, cwd=ROOT)
     return json.loads(out.stdout.splitlines()[-1])
@@ -199,17 +202,18 @@ def spread(values: list[float]) -> str:
 
 
 def floors_ab(n: int, ticks: int, repeats: int) -> None:
-    """Alternate the default and the tuned floor; print medians and ranges."""
+    """Alternate the floor of zenoh's defaults and the floor as a run is; print medians
+    and ranges (True: as a run is)."""
     runs: dict[bool, list[dict]] = {False: [], True: []}
     for _ in range(repeats):
-        for tuned in (False, True):
-            runs[tuned].append(floor(n, ticks, tuned))
+        for as_run in (False, True):
+            runs[as_run].append(floor(n, ticks, defaults=not as_run))
     rate = {k: [r["ticks_per_s"] for r in v] for k, v in runs.items()}
-    print(f"{n:>4} {ticks:>6}  default {spread(rate[False])} t/s, world "
+    print(f"{n:>4} {ticks:>6}  floor0 {spread(rate[False])} t/s, world "
           f"{spread([r['world_us'] for r in runs[False]])} µs, robots "
-          f"{spread([r['robots_us'] for r in runs[False]])} µs per tick | one worker "
+          f"{spread([r['robots_us'] for r in runs[False]])} µs per tick | floor "
           f"{spread(rate[True])} t/s, world {spread([r['world_us'] for r in runs[True]])} "
-          f"µs, robots {spread([r['robots_us'] for r in runs[True]])} µs | one worker / default "
+          f"µs, robots {spread([r['robots_us'] for r in runs[True]])} µs | floor / floor0 "
           f"{statistics.median(rate[True]) / statistics.median(rate[False]):.2f}", flush=True)
 
 
@@ -238,7 +242,7 @@ def main() -> None:
     parser.add_argument("--ticks", type=int, default=2000)
     parser.add_argument("--no-paper", action="store_true", help="skip the paper case")
     parser.add_argument("--floors", type=int, metavar="R", default=0,
-                        help="only alternate R default and R one-worker floors per N")
+                        help="only alternate R floor0 and R floor runs per N")
     parser.add_argument("--security-ab", type=int, metavar="R", default=0,
                         help="only alternate R secure and R insecure runs per N")
     parser.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
@@ -253,8 +257,9 @@ def main() -> None:
         return
     print(f"machine: {os.cpu_count()} cores, Python {sys.version.split()[0]}, load average "
           f"{' '.join(f'{x:.1f}' for x in os.getloadavg())}")
-    print(f"zenoh runtimes: floor and run ZENOH_RUNTIME={DEFAULT_RUNTIME} (zenoh's default), "
-          f"floor1w ZENOH_RUNTIME={ONE_WORKER}")
+    print(f"zenoh runtimes: floor and run as a run sets them (world: zenoh's defaults; "
+          f"robots: ZENOH_RUNTIME={ROBOT_RUNTIME}), floor0 ZENOH_RUNTIME={DEFAULT_RUNTIME} "
+          "everywhere (zenoh's defaults)")
     if args.floors:
         print(f"floors, CPU per tick while ticking (medians [ranges] of {args.floors} "
               "alternated runs)")
@@ -268,7 +273,7 @@ def main() -> None:
             for n in args.robots:
                 security_ab(n, args.ticks, args.security_ab, Path(tmp))
         return
-    print(f"{'N':>4} {'ticks':>6} {'engine':>7} {'floor':>7} {'floor1w':>7} {'run':>6} "
+    print(f"{'N':>4} {'ticks':>6} {'engine':>7} {'floor0':>7} {'floor':>7} {'run':>6} "
           f"{'x real':>7} {'run/floor':>9} {'run/eng':>7} {'launch s':>8} {'PSS MB':>7} "
           f"{'RSS MB':>7}   (ticks/s)")
     targets = []
@@ -277,10 +282,10 @@ def main() -> None:
         for n in args.robots:
             ticks = ticks_for(n, args.ticks)
             cfg = config_from_dict(chain(n, duration_s=ticks * 0.01), f"chain{n}")
-            e, f0, f = engine(cfg, tmp), floor(n, ticks, False), floor(n, ticks, True)
+            e, f0, f = engine(cfg, tmp), floor(n, ticks, True), floor(n, ticks, False)
             r = emulator(cfg, tmp)
             rt = r["ticks_per_s"] * cfg.run.dt_s
-            ratio = r["ticks_per_s"] / f0["ticks_per_s"]  # the floor as a run is: zenoh defaults
+            ratio = r["ticks_per_s"] / f["ticks_per_s"]  # against the floor as a run is
             print(f"{n:>4} {ticks:>6} {e['ticks_per_s']:>7.0f} {f0['ticks_per_s']:>7.0f} "
                   f"{f['ticks_per_s']:>7.0f} {r['ticks_per_s']:>6.0f} {rt:>7.2f} "
                   f"{ratio:>9.2f} {r['ticks_per_s'] / e['ticks_per_s']:>7.2f} "

@@ -242,6 +242,41 @@ def test_normal_end_leaves_no_process(tmp_path: Path) -> None:
     assert formation_report(log)["complete"]
 
 
+def zenoh_threads(pid: int) -> set[str]:
+    """The kinds of zenoh runtime threads a process runs (names such as ``rx-0``)."""
+    names = set()
+    for comm in Path(f"/proc/{pid}/task").glob("*/comm"):
+        kind, _, number = comm.read_text().strip().partition("-")
+        if number.isdigit() and kind in ("app", "rx", "tx", "acc", "net"):
+            names.add(kind)
+    return names
+
+
+@pytest.mark.parametrize("user_runtime", [None, "()"], ids=["default", "user-set"])
+def test_robots_run_zenoh_on_its_app_runtime_unless_the_user_says(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, user_runtime: str | None) -> None:
+    """Robots hand zenoh's rx/tx/acc/net work to its app runtime (agents.robot.
+    ROBOT_RUNTIME); the world keeps zenoh's defaults; a ZENOH_RUNTIME the user set wins."""
+    if user_runtime is None:
+        monkeypatch.delenv("ZENOH_RUNTIME", raising=False)
+    else:
+        monkeypatch.setenv("ZENOH_RUNTIME", user_runtime)
+    proc, robots, log = start_running(tmp_path, ticks_s=2.0)
+    try:
+        world_threads = zenoh_threads(proc.pid)
+        robot_threads = [zenoh_threads(pid) for pid in robots]
+        code, _, err = finish(proc, timeout=60)
+        assert code == 0, err
+    finally:
+        kill_all(robots + [proc.pid])
+    assert {"rx", "tx"} <= world_threads
+    if user_runtime is None:
+        assert all(threads == {"app"} for threads in robot_threads), robot_threads
+    else:
+        assert all({"rx", "tx"} <= threads for threads in robot_threads), robot_threads
+    assert formation_report(log)["complete"]
+
+
 @pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_interrupt_finalises_the_log(tmp_path: Path, sig: int, code: int) -> None:
     proc, robots, log = start_running(tmp_path)
