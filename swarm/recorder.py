@@ -81,6 +81,13 @@ def _json_schema(name: str, properties: dict | None = None) -> foxglove.Schema:
     return foxglove.Schema(name=name, encoding="jsonschema", data=json.dumps(body).encode())
 
 
+def _json_log(topic: str, schema: foxglove.Schema, ctx: foxglove.Context):
+    """The log method of a new JSON channel: ``log(json_bytes, log_time_ns)``. It is the
+    channel's native one: foxglove.Channel.log's own checks cost as much again per call,
+    ~2N times a tick."""
+    return foxglove.Channel(topic, schema=schema, message_encoding="json", context=ctx).base.log
+
+
 def _stamp(ns: int) -> fm.Timestamp:
     return fm.Timestamp(sec=ns // 1_000_000_000, nsec=ns % 1_000_000_000)
 
@@ -180,18 +187,14 @@ class Recorder:
         self._telemetry = controller_class(config).TELEMETRY
         cmd = _json_schema("swarm.Command")
         tel = _json_schema("swarm.Telemetry", {k: _NUMBER for k in self._telemetry})
-        self._cmd = [foxglove.Channel(f"/robots/{i}/command", schema=cmd,
-                                      message_encoding="json", context=ctx) for i in self.ids]
-        self._tel = [foxglove.Channel(f"/robots/{i}/telemetry", schema=tel,
-                                      message_encoding="json", context=ctx) for i in self.ids]
+        self._cmd = [_json_log(f"/robots/{i}/command", cmd, ctx) for i in self.ids]
+        self._tel = [_json_log(f"/robots/{i}/telemetry", tel, ctx) for i in self.ids]
         links = _json_schema("swarm.Links")
         plain = config.links.identity and config.emulator.mode == "lockstep"
-        self._links = [] if plain else [
-            foxglove.Channel(f"/robots/{i}/links", schema=links, message_encoding="json",
-                             context=ctx) for i in self.ids]
+        self._links = [] if plain else [_json_log(f"/robots/{i}/links", links, ctx)
+                                        for i in self.ids]
         self._sources = [[e.source for e in config.in_edges(i)] for i in self.ids]
-        self._err = foxglove.Channel("/formation/error", schema=_json_schema(
-            "swarm.FormationError"), message_encoding="json", context=ctx)
+        self._err = _json_log("/formation/error", _json_schema("swarm.FormationError"), ctx)
         self._stats = foxglove.Channel("/stats", schema=_json_schema("swarm.Stats"),
                                        message_encoding="json", context=ctx)
         # finish a chunk once per simulated second: a killed writer loses at most that
@@ -228,43 +231,45 @@ class Recorder:
             self.live.time(ns)
         stamp = _stamp(ns)
         xs, ys = poses[:, 0].tolist(), poses[:, 1].tolist()
-        qz, qw = np.sin(0.5 * poses[:, 2]).tolist(), np.cos(0.5 * poses[:, 2]).tolist()
-        where = [fm.Vector3(x=x, y=y, z=0.0) for x, y in zip(xs, ys, strict=True)]
-        turn = [fm.Quaternion(x=0.0, y=0.0, z=z, w=w) for z, w in zip(qz, qw, strict=True)]
+        half = 0.5 * poses[:, 2]
+        qz, qw = np.sin(half).tolist(), np.cos(half).tolist()
+        vec, quat, pose, transform = fm.Vector3, fm.Quaternion, fm.Pose, fm.FrameTransform
+        where = [vec(x=x, y=y, z=0.0) for x, y in zip(xs, ys, strict=True)]
+        turn = [quat(x=0.0, y=0.0, z=z, w=w) for z, w in zip(qz, qw, strict=True)]
         self._tf.log(fm.FrameTransforms(transforms=[
-            fm.FrameTransform(timestamp=stamp, parent_frame_id="world", child_frame_id=f,
-                              translation=t, rotation=q)
+            transform(timestamp=stamp, parent_frame_id="world", child_frame_id=f,
+                      translation=t, rotation=q)
             for f, t, q in zip(self._frames, where, turn, strict=True)]), log_time=ns)
-        robot_poses = [fm.Pose(position=t, orientation=q)
-                       for t, q in zip(where, turn, strict=True)]
+        robot_poses = [pose(position=t, orientation=q) for t, q in zip(where, turn, strict=True)]
         self._poses.log(fm.PosesInFrame(timestamp=stamp, frame_id="world",
                                         poses=robot_poses[: self.n]), log_time=ns)
         self._ref_pose.log(fm.PoseInFrame(timestamp=stamp, frame_id="world",
                                           pose=robot_poses[self.n]), log_time=ns)
-        # orjson: ~2.5x faster than formatting floats in Python; NaN (a held robot) -> null
+        # orjson: ~2.5x faster than formatting floats in Python; NaN (a held robot) -> null.
+        # The JSON channels are logged through their native base (docs/PERFORMANCE.md).
+        names = self._telemetry
         for r, out in enumerate(outputs):
             cmd = {"v": out.v, "omega": out.omega}
             if applied is not None:  # (v, omega) or, realtime, (v, omega, latency_ms)
                 cmd["applied_v"], cmd["applied_omega"] = applied[r][:2]
                 if len(applied[r]) > 2:
                     cmd["latency_ms"] = applied[r][2]
-            self._cmd[r].log(dumps(cmd), log_time=ns)
-            tel = dict(zip(self._telemetry, out.telemetry, strict=True))
-            self._tel[r].log(dumps(tel), log_time=ns)
+            self._cmd[r](dumps(cmd), ns)
+            self._tel[r](dumps(dict(zip(names, out.telemetry, strict=True))), ns)
         if links is not None:
             dt = self.config.run.dt_s
             for r, states in enumerate(links):
                 if states:
-                    self._links[r].log(dumps({
+                    self._links[r](dumps({
                         "from": self._sources[r],
                         "age_s": [None if s.age < 0 else s.age * dt for s in states],
                         "sent": [s.sent for s in states],
                         "delivered": [s.delivered for s in states],
                         "lost": [s.lost for s in states],
                         "duplicates": [s.duplicates for s in states],
-                        "latency_ms": [s.latency_ms for s in states]}), log_time=ns)
-        self._err.log(dumps({"rms": float(rms_value), "errors": errors},
-                            option=OPT_SERIALIZE_NUMPY), log_time=ns)
+                        "latency_ms": [s.latency_ms for s in states]}), ns)
+        self._err(dumps({"rms": float(rms_value), "errors": errors},
+                        option=OPT_SERIALIZE_NUMPY), ns)
         if k % self._flush_every == self._flush_every - 1:
             self._flush()
         if self._failures.reason is not None:

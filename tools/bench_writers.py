@@ -13,7 +13,9 @@ JSON workload (the recorder's numeric topics): per tick and robot one swarm.Comm
 {v, omega} and one swarm.Telemetry (7 numbers), with
   sdk_json        foxglove.Channel(schema=named foxglove.Schema("jsonschema")).log(dict)
   sdk_json_text   the same channels, .log(str) of JSON text from a %-template of repr()s
-  sdk_json_orjson the same channels, .log(bytes) from orjson.dumps(dict) (the recorder's way)
+  sdk_json_orjson the same channels, .log(bytes) from orjson.dumps(dict)
+  sdk_json_native the same bytes through the channel's native .base.log(bytes, log_time),
+                  skipping foxglove.Channel.log's Python checks (the recorder's way)
   mcap_json       mcap.writer.Writer, json.dumps(dict).encode()
 All writers use zstd chunks of 1 MiB (each library's default level).
 
@@ -42,7 +44,7 @@ from pathlib import Path
 
 DT_NS = 10_000_000
 POSE_VARIANTS = ("sdk_typed", "protobuf", "protobuf_reuse")
-JSON_VARIANTS = ("sdk_json", "sdk_json_text", "sdk_json_orjson", "mcap_json")
+JSON_VARIANTS = ("sdk_json", "sdk_json_text", "sdk_json_orjson", "sdk_json_native", "mcap_json")
 BASE_CALLS = 50_000
 TELEMETRY = ("rho", "phi", "alpha", "theta_err", "z", "v_bar", "omega_bar")
 
@@ -178,7 +180,8 @@ def write_protobuf_reuse(path: str, rows) -> int:
 
 def write_sdk_json(path: str, rows, encode: str = "dict") -> int:
     """foxglove-sdk JSON channels fed dicts (``dict``), JSON text from a %-template of
-    repr()s (``text``), or orjson bytes (``orjson``, what swarm/recorder.py does)."""
+    repr()s (``text``), or orjson bytes (``orjson``), or orjson bytes through the
+    channel's native log method (``native``, what swarm/recorder.py does)."""
     import foxglove
     import orjson
     from foxglove.mcap import MCAPWriteOptions
@@ -207,6 +210,10 @@ def write_sdk_json(path: str, rows, encode: str = "dict") -> int:
                 continue
             c = {"v": vals[0], "omega": vals[1]}
             t = dict(zip(TELEMETRY, vals[2:], strict=True))
+            if encode == "native":  # the channel's native log (swarm/recorder.py's way)
+                cmd[r].base.log(orjson.dumps(c), ns)
+                tel[r].base.log(orjson.dumps(t), ns)
+                continue
             if encode == "orjson":
                 c, t = orjson.dumps(c), orjson.dumps(t)
             cmd[r].log(c, log_time=ns)
@@ -246,6 +253,7 @@ WRITERS = {"sdk_typed": write_sdk_typed, "protobuf": write_protobuf,
            "protobuf_reuse": write_protobuf_reuse, "sdk_json": write_sdk_json,
            "sdk_json_text": lambda p, r: write_sdk_json(p, r, "text"),
            "sdk_json_orjson": lambda p, r: write_sdk_json(p, r, "orjson"),
+           "sdk_json_native": lambda p, r: write_sdk_json(p, r, "native"),
            "mcap_json": write_mcap_json}
 
 
