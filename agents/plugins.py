@@ -15,6 +15,7 @@ import math
 import re
 
 from agents.api import Command, Controller, InEdge
+from swarm.errors import RunError
 
 ENTRY_POINTS = "swarm.controllers"
 # name -> (module, class, parameters the name fixes)
@@ -152,10 +153,16 @@ def controller_class(config) -> type[Controller]:
 
 
 def controller_for(config, robot_id: int) -> Controller:
-    """Robot ``robot_id``'s controller, its in-edges in the order of Config.in_edges."""
+    """Robot ``robot_id``'s controller, its in-edges in the order of Config.in_edges; a
+    controller whose constructor raises is a RunError naming the law and the robot (the
+    user's code failed, not swarm)."""
     cls, fixed = resolve(config.controller.law)
-    law = cls(robot_id, in_edges(config, robot_id), config.run.dt_s,
-              {**config.params_for(robot_id), **fixed})
+    try:
+        law = cls(robot_id, in_edges(config, robot_id), config.run.dt_s,
+                  {**config.params_for(robot_id), **fixed})
+    except Exception as exc:  # noqa: BLE001 - a plugin may raise anything
+        raise RunError(f"controller {config.controller.law} could not be built for robot "
+                       f"{robot_id}: {type(exc).__name__}: {exc}") from None
     if config.controller.compensate == "predict":
         from agents.laws.predict import Predictive
 

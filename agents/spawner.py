@@ -28,6 +28,7 @@ import gc
 import os
 import signal
 import sys
+import traceback
 
 from agents.plugins import controller_class
 from agents.robot import EXIT_REFUSED, exit_code, load_any, read_secret, run_robot
@@ -56,6 +57,8 @@ def fork_robot(rid: int, run, log: str) -> int:
         os.dup2(null, 1)  # the launcher's pipe is the spawner's alone
         os.dup2(os.open(log, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600), 2)
         code = exit_code(f"robot {rid}", run)
+    except BaseException:  # a bug: its traceback goes to the robot's log, not lost
+        traceback.print_exc()
     finally:
         sys.stderr.flush()
         os._exit(code)  # never back into the spawner's loop
