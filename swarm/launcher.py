@@ -222,8 +222,13 @@ def serve(config: Config, out: Path, *, spawn: bool, listen: str | None = None,
                         f"swarm robot CONFIG --id N --connect {endpoint} {how}")
                 try:
                     world.admit(wait_s, lambda: bool(stop))
-                except _Stopped:
-                    raise _NotStarted from None
+                except (_Stopped, RunError) as exc:
+                    world.stop_robots(0)  # those that joined leave now, not by timeout
+                    if robots:  # while the router is up, so that they hear it
+                        outcome.robot_exit_codes = robots.stop()
+                    if isinstance(exc, _Stopped):
+                        raise _NotStarted from None
+                    raise
                 outcome.launch_s = time.monotonic() - start
                 recorder.event(0, "info", f"{len(config.ids)} robots joined; running")
                 say(f"running: {len(config.ids)} robots joined after {outcome.launch_s:.2f} s "
@@ -260,9 +265,9 @@ def serve(config: Config, out: Path, *, spawn: bool, listen: str | None = None,
             if robots and not outcome.robot_exit_codes:  # they see the world vanish and leave
                 outcome.robot_exit_codes = robots.stop()
             if outcome.error and robots:
-                tails = [f"robot {rid}: {robots.stderr_tail(rid)}"
+                tails = [tail if tail.startswith(f"robot {rid}:") else f"robot {rid}: {tail}"
                          for rid, code in robots.exited().items()
-                         if code not in (0, None) and robots.stderr_tail(rid)]
+                         if code not in (0, None) and (tail := robots.stderr_tail(rid))]
                 if tails:
                     outcome.error += " (" + "; ".join(tails) + ")"
             summary = outcome.result.summary() if outcome.result else {"interrupted": True}

@@ -29,7 +29,14 @@ LAW = textwrap.dedent('''
         BROADCAST = ("gap",)
         PARAMS = {"gain": Param(0.8, "1/s", 0.0, 10.0, open_low=True),
                   "fail_at": Param(-1, "tick to fail at (-1: never)", integer=True),
-                  "how": Param("raise", choices=("raise", "garbage", "short"))}
+                  "how": Param("raise", choices=("raise", "garbage", "short")),
+                  "broken_robot": Param(-1, "robot that cannot start its controller",
+                                        integer=True)}
+
+        def __init__(self, robot_id, *args):
+            super().__init__(robot_id, *args)
+            if robot_id == self.params["broken_robot"]:
+                raise RuntimeError("cannot start")
 
         def step(self, obs):
             if obs.tick == self.params["fail_at"] and self.robot_id == 2:
@@ -79,7 +86,8 @@ def config_with(tmp_path: Path, *params: str, law: str = "springlaw:Spring") -> 
 
 def test_a_plugin_runs_bit_for_bit_on_both_engines_with_its_telemetry(plugin, tmp_path):
     cfg = load_config(config_with(tmp_path, "gain = 0.5"), ["run.duration_s=3"])
-    assert cfg.controller.params == {"gain": 0.5, "fail_at": -1, "how": "raise"}
+    assert cfg.controller.params == {"gain": 0.5, "fail_at": -1, "how": "raise",
+                                     "broken_robot": -1}
     simulated = run_swarm(cfg, keep_poses=True, log_dir=tmp_path / "sim")
     outcome = serve(cfg, tmp_path / "run.mcap", spawn=True, keep_poses=True)
     assert simulated.ok and outcome.exit_code == 0, outcome.error
@@ -146,6 +154,30 @@ def test_swarm_run_with_a_failing_plugin_names_it_and_leaves_no_process(plugin, 
     assert "error: robot 2 failed: controller springlaw:Spring raised RuntimeError: boom " \
            "at tick 20" in err
     assert err.count("RuntimeError") <= 2  # one message (and the robot's own stderr tail)
+
+
+def test_a_robot_failing_before_the_first_tick_sends_the_others_home(plugin, tmp_path):
+    """Robot 2's controller cannot start, so its process exits before the run begins: the
+    run fails naming it, and the robots that had joined are told to stop (exit 0) instead
+    of waiting for the world to vanish and being ended by signal."""
+    cfg = load_config(config_with(tmp_path, "broken_robot = 2"), ["run.duration_s=5"])
+    outcome = serve(cfg, tmp_path / "r.mcap", spawn=True)
+    assert outcome.exit_code == 1 and outcome.result is None
+    assert "robot 2 exited with code" in outcome.error and "before the run started" in \
+        outcome.error and "cannot start" in outcome.error
+    assert outcome.robot_exit_codes[2] not in (0, None)
+    assert {rid: code for rid, code in outcome.robot_exit_codes.items() if rid != 2} == \
+        {rid: 0 for rid in cfg.ids if rid != 2}
+
+
+def test_simulate_names_a_controller_that_cannot_start(plugin, tmp_path):
+    """The user's code failed, not swarm: a clear error naming the law and the robot."""
+    cli = swarm_cli("simulate", str(config_with(tmp_path, "broken_robot = 2")), "--out",
+                    str(tmp_path / "s.mcap"), "--no-progress", "--set", "run.duration_s=1")
+    code, _, err = finish(cli, timeout=60)
+    assert code == 1 and "internal error" not in err and "Traceback" not in err, err
+    assert "controller springlaw:Spring could not be built for robot 2: RuntimeError: " \
+           "cannot start" in err
 
 
 @pytest.mark.parametrize("law, params, words", [
