@@ -688,11 +688,10 @@ def _formation(c: _Checker, form: dict | None, robots: list[dict], leader: int |
     size = {}
     for name in ("side", "radius", "spacing", "angle_deg", "columns"):
         wanted = name in fm.SIZE_KEYS[shape]
-        if wanted and form[name] is None and name != "columns":
+        if wanted and form[name] is None and name not in fm.OPTIONAL_KEYS:
             c.err(f"formation.{name}", f"missing, expected the {shape}'s {name}")
             return None
-        if not wanted and form[name] is not None and not (name == "angle_deg"
-                                                          and form[name] == 45.0):
+        if not wanted and form[name] is not None:
             c.err(f"formation.{name}", f"found {_show(form[name])}, not used by shape "
                   f"{shape} (it takes {', '.join(fm.SIZE_KEYS[shape])})")
             return None

@@ -37,6 +37,7 @@ SHAPES = ("polygon", "circle", "line", "wedge", "grid")
 TOPOLOGIES = ("chain", "star", "tree")
 SIZE_KEYS = {"polygon": ("side",), "circle": ("radius",), "line": ("spacing",),
              "wedge": ("spacing", "angle_deg"), "grid": ("spacing", "columns")}
+OPTIONAL_KEYS = ("angle_deg", "columns")  # of SIZE_KEYS: targets() has a default for them
 
 _EXACT = {0: 0.0, 30: 0.5, 45: math.sqrt(2.0) / 2.0, 60: math.sqrt(3.0) / 2.0, 90: 1.0}
 

@@ -90,6 +90,8 @@ def test_targets_per_robot_and_explicit_edges_without_offsets():
      "formation.side: missing, expected the polygon's side"),
     ({"formation": {"shape": "polygon", "side": 2.0, "spacing": 1.0, "topology": "chain"}},
      "formation.spacing: found 1, not used by shape polygon (it takes side)"),
+    ({"formation": {"shape": "polygon", "side": 2.0, "angle_deg": 45.0, "topology": "chain"}},
+     "formation.angle_deg: found 45, not used by shape polygon (it takes side)"),
     ({"formation": {"topology": "star"}}, "formation.shape: missing"),
     ({"formation": {"shape": "ring", "side": 1.0, "topology": "chain"}},
      "formation.shape: found 'ring', expected one of polygon, circle"),
