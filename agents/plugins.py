@@ -15,7 +15,7 @@ import math
 import re
 
 from agents.api import Command, Controller, InEdge
-from swarm.errors import RunError
+from swarm.errors import RunError, shorten
 
 ENTRY_POINTS = "swarm.controllers"
 # name -> (module, class, parameters the name fixes)
@@ -131,8 +131,7 @@ def _real(x) -> float:
 
 
 def _brief(value) -> str:
-    text = repr(value)
-    return text if len(text) <= 80 else text[:77] + "..."
+    return shorten(repr(value))
 
 
 def held(cls: type[Controller]) -> Command:

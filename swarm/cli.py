@@ -17,7 +17,7 @@ from typing import Annotated, Literal
 import typer
 
 from swarm import __version__
-from swarm.errors import ConfigError, LogError, OutputError, SwarmError
+from swarm.errors import ConfigError, LogError, OutputError, SwarmError, shorten
 from swarm.interrupts import StopFlag
 
 app = typer.Typer(
@@ -530,8 +530,7 @@ def _brief(value, limit: int = 160) -> str:
     """A value of a log, on one line and at most ``limit`` characters: it may come from
     any file, so control characters are shown as spaces."""
     text = value if isinstance(value, str) else json.dumps(value, default=str)
-    text = "".join(ch if ch.isprintable() else " " for ch in text)
-    return text if len(text) <= limit else text[: limit - 3] + "..."
+    return shorten("".join(ch if ch.isprintable() else " " for ch in text), limit)
 
 
 @command()

@@ -25,7 +25,7 @@ from typing import Any
 from agents.laws.polar import PaperLaw
 from agents.plugins import LawError, looks_like_a_law, resolve
 from swarm import formation as fm
-from swarm.errors import ConfigError
+from swarm.errors import ConfigError, shorten
 from swarm.links import PROFILE_KEYS, LinkProfile
 from swarm.reference import KINDS, Signal, assumption_case, mean_abs_rate
 from swarm.schema import (
@@ -227,7 +227,7 @@ class _Checker:
             if key not in keys:
                 hint = difflib.get_close_matches(key, list(keys), n=1)
                 tip = f"; did you mean '{hint[0]}'?" if hint else f" (known: {', '.join(keys)})"
-                self.err(_join(where, _shorten(key)), f"unknown key{tip}")
+                self.err(_join(where, shorten(key)), f"unknown key{tip}")
         for key, default in keys.items():
             if key in value:
                 out[key] = value[key]
@@ -297,14 +297,10 @@ def _join(where: str, key: str) -> str:
     return f"{where}.{key}" if where else key
 
 
-def _shorten(text: str, limit: int = 60) -> str:
-    return text if len(text) <= limit else text[: limit - 3] + "..."
-
-
 def _show(value: Any) -> str:
     """A found value as a message shows it: short, and in the file's own terms."""
     if isinstance(value, str):
-        return repr(_shorten(value))
+        return repr(shorten(value))
     if isinstance(value, dict):
         return "a table"
     if isinstance(value, bool):
@@ -318,10 +314,10 @@ def _show(value: Any) -> str:
     if isinstance(value, int) and abs(value) >= 10**30:
         return f"an integer of {len(str(abs(value)))} digits"
     if isinstance(value, list):
-        return _shorten("[" + ", ".join(repr(v) if isinstance(v, float) else _show(v)
+        return shorten("[" + ", ".join(repr(v) if isinstance(v, float) else _show(v)
                                         for v in value[:8])
                         + (", ..." if len(value) > 8 else "") + "]")
-    return _shorten(repr(value))
+    return shorten(repr(value))
 
 
 # ----------------------------------------------------------------------------- one key
@@ -789,7 +785,7 @@ def _too_deep(value: Any, limit: int = MAX_DEPTH) -> str | None:
             return at or "<top>"
         items = node.items() if isinstance(node, dict) else enumerate(node)
         for k, v in items:
-            sub = _join(at, _shorten(str(k), 20)) if isinstance(node, dict) else f"{at}[{k}]"
+            sub = _join(at, shorten(str(k), 20)) if isinstance(node, dict) else f"{at}[{k}]"
             stack.append((v, sub, depth + 1))
     return None
 
@@ -803,7 +799,7 @@ def parse_toml(text: str) -> dict[str, Any]:
         raise tomllib.TOMLDecodeError(f"nested deeper than {MAX_DEPTH} levels") from None
     deep = _too_deep(data)
     if deep is not None:
-        raise tomllib.TOMLDecodeError(f"{_shorten(deep)}: nested deeper than {MAX_DEPTH} "
+        raise tomllib.TOMLDecodeError(f"{shorten(deep)}: nested deeper than {MAX_DEPTH} "
                                       "levels of tables and arrays")
     return data
 
@@ -822,17 +818,17 @@ def apply_overrides(data: dict[str, Any], sets: list[str], name: str) -> dict[st
         key, sep, text = item.partition("=")
         parts = key.strip().split(".")
         if not sep or not all(parts):
-            problems.append(f"--set {_shorten(item)!r}: expected dotted.key=value")
+            problems.append(f"--set {shorten(item)!r}: expected dotted.key=value")
             continue
         if len(parts) > MAX_DEPTH:
-            problems.append(f"--set {_shorten(key)!r}: a key of {len(parts)} parts, expected "
+            problems.append(f"--set {shorten(key)!r}: a key of {len(parts)} parts, expected "
                             f"at most {MAX_DEPTH}")
             continue
         try:
             value = parse_toml(f"v = {text}")["v"]
         except tomllib.TOMLDecodeError as exc:
             if "nested deeper" in str(exc):
-                problems.append(f"--set {_shorten(key)!r}: the value is {exc}")
+                problems.append(f"--set {shorten(key)!r}: the value is {exc}")
                 continue
             value = text.strip()
         problem = _set(out, parts, value, name)
@@ -841,7 +837,7 @@ def apply_overrides(data: dict[str, Any], sets: list[str], name: str) -> dict[st
     if not problems:
         deep = _too_deep(out)
         if deep is not None:
-            problems.append(f"{name}: {_shorten(deep)}: nested deeper than {MAX_DEPTH} levels "
+            problems.append(f"{name}: {shorten(deep)}: nested deeper than {MAX_DEPTH} levels "
                             "after --set")
     if problems:
         raise ConfigError(problems)
@@ -857,7 +853,7 @@ def _set(node: Any, parts: list[str], value: Any, name: str) -> str | None:
             if not (part.isascii() and part.isdigit()) or int(part) >= len(node):
                 expected = f"an index 0..{len(node) - 1}" if node else \
                     f"no index: {parent} is an empty array"
-                return f"{name}: {where}: --set index {_shorten(part)!r}, expected {expected}"
+                return f"{name}: {where}: --set index {shorten(part)!r}, expected {expected}"
             part = int(part)
         elif not isinstance(node, dict):
             return (f"{name}: {where}: --set into {parent} = {_show(node)}, expected a table "
@@ -914,7 +910,7 @@ def config_from_dict(data: dict[str, Any], name: str = "<config>") -> Config:
     """Validate an already parsed config (used by the robot processes)."""
     deep = _too_deep(data)
     if deep is not None:
-        raise ConfigError([f"{name}: {_shorten(deep)}: nested deeper than {MAX_DEPTH} levels"])
+        raise ConfigError([f"{name}: {shorten(deep)}: nested deeper than {MAX_DEPTH} levels"])
     return _build(data, name)
 
 
@@ -932,7 +928,7 @@ def _check_zenoh(cfg: Config) -> None:
     problems = []
     for key, value in cfg.emulator.zenoh.items():
         if cfg.emulator.secure and key.startswith(MANAGED):
-            problems.append(f"{cfg.name}: emulator.zenoh.{_shorten(key)}: set by swarm itself "
+            problems.append(f"{cfg.name}: emulator.zenoh.{shorten(key)}: set by swarm itself "
                             "in a secure run (per-robot logins and access control); remove "
                             "it, or set emulator.secure = false to manage zenoh's security "
                             "yourself")
@@ -943,7 +939,7 @@ def _check_zenoh(cfg: Config) -> None:
             found = _ZENOH_REASON.search(str(exc))
             reason = next(g for g in found.groups() if g is not None) if found else \
                 "rejected"
-            problems.append(f"{cfg.name}: emulator.zenoh.{_shorten(key)}: found "
+            problems.append(f"{cfg.name}: emulator.zenoh.{shorten(key)}: found "
                             f"{_show(value)}, zenoh says: {reason}")
     if problems:
         raise ConfigError(problems)

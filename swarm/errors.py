@@ -7,6 +7,11 @@ written).
 """
 
 
+def shorten(text: str, limit: int = 80) -> str:
+    """``text`` cut to at most ``limit`` characters for a message (``...`` marks a cut)."""
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
 class SwarmError(Exception):
     """Root of every error the project raises on purpose."""
 

@@ -15,7 +15,7 @@ from mcap.reader import make_reader
 from mcap.records import Channel, Message, Metadata, Schema
 from mcap_protobuf.decoder import DecoderFactory
 
-from swarm.errors import ForeignLogError, LogError
+from swarm.errors import ForeignLogError, LogError, shorten
 from swarm.events import Event, summarize
 from swarm.geometry import wrap
 from swarm.mcapscan import Damage, Scan, records, recover_hint
@@ -250,8 +250,7 @@ def read_formation(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray
 
 
 def _brief(value: Any) -> str:
-    text = json.dumps(value, default=str)
-    return text if len(text) <= 80 else text[:77] + "..."
+    return shorten(json.dumps(value, default=str))
 
 
 def read_poses(path: str | Path, ids: list[int]) -> dict[int, np.ndarray]:
