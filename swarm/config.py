@@ -315,8 +315,8 @@ def _show(value: Any) -> str:
         return f"an integer of {len(str(abs(value)))} digits"
     if isinstance(value, list):
         return shorten("[" + ", ".join(repr(v) if isinstance(v, float) else _show(v)
-                                        for v in value[:8])
-                        + (", ..." if len(value) > 8 else "") + "]")
+                                       for v in value[:8])
+                       + (", ..." if len(value) > 8 else "") + "]")
     return shorten(repr(value))
 
 
