@@ -245,8 +245,12 @@ def read_formation(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray
         r.append(np.nan if msg["rms"] is None else msg["rms"])
         e.append(errors)
     if not t:
-        raise LogError(f"{path}: no /formation/error messages; is this a swarm log?")
+        raise no_formation(path)
     return np.array(t), np.array(r, dtype=float), np.array(e, dtype=float)
+
+
+def no_formation(path: str | Path) -> LogError:
+    return LogError(f"{path}: no /formation/error messages; is this a swarm log?")
 
 
 def _brief(value: Any) -> str:
@@ -314,7 +318,15 @@ def last_counters(path: str | Path) -> tuple[float, dict] | None:
 
 
 def formation_report(path: str | Path, threshold: float | None = None) -> dict[str, Any]:
-    """Everything ``swarm inspect`` prints, as a JSON-ready dict.
+    """Everything ``swarm inspect`` prints, as a JSON-ready dict (:func:`read_report`)."""
+    return read_report(path, threshold)[0]
+
+
+def read_report(path: str | Path, threshold: float | None = None
+                ) -> tuple[dict[str, Any], LogInfo, np.ndarray, np.ndarray]:
+    """(report, info, t, rms): the report of ``swarm inspect`` as a JSON-ready dict, with
+    the log's info and its RMS series (empty for a run that failed before its first
+    tick), read once for callers that need them all (``swarm plot``).
 
     ``counters``: the run's counters, from its summary or, for a log whose writer did
     not finish (a killed run), from its last /stats message (``counters_t_s`` says when;
@@ -343,7 +355,7 @@ def formation_report(path: str | Path, threshold: float | None = None) -> dict[s
     except ForeignLogError as exc:
         events = None
         problems.append(f"{exc} (the events are left out)")
-    return {
+    report = {
         "path": info.path,
         "topics": info.topics,
         "messages": sum(info.topics.values()),
@@ -364,3 +376,4 @@ def formation_report(path: str | Path, threshold: float | None = None) -> dict[s
         "problems": problems,
         "summary": summary,
     }
+    return report, info, t, r
