@@ -4,6 +4,7 @@
     python tools/bench_emulator.py --robots 6 20 --ticks 1000 --no-paper
     python tools/bench_emulator.py --floors 5 --robots 6 20       # floor0 vs floor
     python tools/bench_emulator.py --security-ab 6 --robots 6 20 --ticks 2000
+    python tools/bench_emulator.py --recorder-ab 4 --robots 6 20 50 --ticks 1500
 
 For each N (a chain 0 <- 1 <- ... <- N-1, tracking reference, dt = 0.01 s):
 - engine: the in-process engine with recording (swarm.engine.simulate + Recorder);
@@ -27,8 +28,11 @@ tick of the world and of all robots together while ticking.
 
 ``--floors R`` alternates R floor0 and R floor runs per N instead; ``--security-ab
 R`` alternates R secure and R insecure runs of the emulator (emulator.secure = true /
-false) per N: the cost of logins, access control and sealed messages. Both print
-medians and ranges. Traffic stays on 127.0.0.1; every child is ended by PID.
+false) per N: the cost of logins, access control and sealed messages; ``--recorder-ab
+R`` alternates R runs as they are and R whose world records no ticks (Recorder.tick
+does nothing; events and the summary are still written): the most that any cut to the
+recorder's per-tick work can gain. All three print medians and ranges. Traffic stays on
+127.0.0.1; every child is ended by PID.
 """
 
 from __future__ import annotations
@@ -231,6 +235,24 @@ def security_ab(n: int, ticks: int, repeats: int, tmp: Path) -> None:
           f"insecure {sorted(round(x) for x in rates[False])}", flush=True)
 
 
+def recorder_ab(n: int, ticks: int, repeats: int, tmp: Path) -> None:
+    """Alternate runs that record every tick and runs that record none; print medians."""
+    cfg = config_from_dict(chain(n, duration_s=ticks * 0.01), f"chain{n}")
+    tick = Recorder.tick
+    rates: dict[bool, list[float]] = {True: [], False: []}
+    try:
+        for _ in range(repeats):
+            for recording in (True, False):
+                Recorder.tick = tick if recording else (lambda *_args, **_kw: None)
+                rates[recording].append(emulator(cfg, tmp)["ticks_per_s"])
+    finally:
+        Recorder.tick = tick
+    on, off = statistics.median(rates[True]), statistics.median(rates[False])
+    print(f"{n:>4} {ticks:>6} {on:>10.0f} {off:>12.0f} {on / off:>9.3f}   "
+          f"recording {sorted(round(x) for x in rates[True])}, "
+          f"none {sorted(round(x) for x in rates[False])}", flush=True)
+
+
 def ticks_for(n: int, ticks: int) -> int:
     """Fewer ticks for the large swarms, so that the whole bench takes minutes."""
     return ticks if n <= 50 else max(250, ticks // (2 if n <= 100 else 4))
@@ -245,6 +267,9 @@ def main() -> None:
                         help="only alternate R floor0 and R floor runs per N")
     parser.add_argument("--security-ab", type=int, metavar="R", default=0,
                         help="only alternate R secure and R insecure runs per N")
+    parser.add_argument("--recorder-ab", type=int, metavar="R", default=0,
+                        help="only alternate R runs recording every tick and R recording "
+                        "none per N")
     parser.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
     parser.add_argument("--floor-child", nargs=2, type=int, help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -272,6 +297,13 @@ def main() -> None:
         with tempfile.TemporaryDirectory() as tmp:
             for n in args.robots:
                 security_ab(n, args.ticks, args.security_ab, Path(tmp))
+        return
+    if args.recorder_ab:
+        print(f"{'N':>4} {'ticks':>6} {'recording':>10} {'no ticks':>12} {'ratio':>9}   "
+              f"(ticks/s, medians of {args.recorder_ab} alternated runs)")
+        with tempfile.TemporaryDirectory() as tmp:
+            for n in args.robots:
+                recorder_ab(n, ticks_for(n, args.ticks), args.recorder_ab, Path(tmp))
         return
     print(f"{'N':>4} {'ticks':>6} {'engine':>7} {'floor0':>7} {'floor':>7} {'run':>6} "
           f"{'x real':>7} {'run/floor':>9} {'run/eng':>7} {'launch s':>8} {'PSS MB':>7} "
