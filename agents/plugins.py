@@ -12,7 +12,9 @@ from __future__ import annotations
 import functools
 import importlib
 import math
+import os
 import re
+import traceback
 
 from agents.api import Command, Controller, InEdge
 from swarm.errors import RunError, shorten
@@ -160,8 +162,10 @@ def controller_for(config, robot_id: int) -> Controller:
         law = cls(robot_id, in_edges(config, robot_id), config.run.dt_s,
                   {**config.params_for(robot_id), **fixed})
     except Exception as exc:  # noqa: BLE001 - a plugin may raise anything
+        where = traceback.extract_tb(exc.__traceback__)[-1]
         raise RunError(f"controller {config.controller.law} could not be built for robot "
-                       f"{robot_id}: {type(exc).__name__}: {exc}") from None
+                       f"{robot_id}: {type(exc).__name__}: {exc} (at "
+                       f"{os.path.basename(where.filename)}:{where.lineno})") from exc
     if config.controller.compensate == "predict":
         from agents.laws.predict import Predictive
 

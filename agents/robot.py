@@ -42,7 +42,7 @@ EXIT_OK, EXIT_ERROR, EXIT_REFUSED, EXIT_WORLD_GONE = 0, 1, 2, 3
 HELLO_EVERY_S = 0.25
 # A robot's zenoh runtimes (rx, tx, acc, net) handed over to its app runtime: a robot's
 # session carries one message each way per tick, and fewer threads woken per message
-# cut a robot's CPU per tick by 10-25 % (docs/PERFORMANCE.md, "The floor"). Only the
+# cut a robot's CPU per tick by 11-26 % (docs/PERFORMANCE.md, "The floor"). Only the
 # robots: the world's router, which puts N messages in a burst every tick, keeps
 # zenoh's defaults. A ZENOH_RUNTIME set by the user wins (zenoh reads it once, when a
 # process opens its first session).

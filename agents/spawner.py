@@ -57,6 +57,8 @@ def fork_robot(rid: int, run, log: str) -> int:
         os.dup2(null, 1)  # the launcher's pipe is the spawner's alone
         os.dup2(os.open(log, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600), 2)
         code = exit_code(f"robot {rid}", run)
+    except SystemExit as exc:
+        code = exc.code if isinstance(exc.code, int) else 1
     except BaseException:  # a bug: its traceback goes to the robot's log, not lost
         traceback.print_exc()
     finally:

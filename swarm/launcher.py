@@ -223,8 +223,8 @@ def serve(config: Config, out: Path, *, spawn: bool, listen: str | None = None,
                 try:
                     world.admit(wait_s, lambda: bool(stop))
                 except (_Stopped, RunError) as exc:
-                    world.stop_robots(0)  # those that joined leave now, not by timeout
-                    if robots:  # while the router is up, so that they hear it
+                    _send_home(world, node, keys, robots)  # while the router is up
+                    if robots:
                         outcome.robot_exit_codes = robots.stop()
                     if isinstance(exc, _Stopped):
                         raise _NotStarted from None
@@ -277,6 +277,23 @@ def serve(config: Config, out: Path, *, spawn: bool, listen: str | None = None,
             if recorder is not None:
                 outcome.log = recorder.close(summary)
     return outcome
+
+
+def _send_home(world, node: Node, keys: Keys, robots: RobotProcesses | None,
+               within_s: float = 3.0) -> None:
+    """Tell every robot of a run that ends before its first tick to leave, now and again
+    while any is still there (one that has not subscribed yet hears a later STOP), for
+    at most ``within_s``: they leave at once instead of waiting for the world to vanish."""
+    deadline = time.monotonic() + within_s
+    while True:
+        world.stop_robots(0)
+        if robots is not None:
+            gone = len(robots.exited()) == len(robots.ids)
+            time.sleep(0.05)
+        else:  # robots started by hand: their liveliness tokens
+            gone = not node.alive(keys.all_robots_alive(), timeout=0.2)
+        if gone or time.monotonic() > deadline:
+            return
 
 
 class _NotStarted(Exception):

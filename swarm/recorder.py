@@ -83,8 +83,8 @@ def _json_schema(name: str, properties: dict | None = None) -> foxglove.Schema:
 
 def _json_log(topic: str, schema: foxglove.Schema, ctx: foxglove.Context):
     """The log method of a new JSON channel: ``log(json_bytes, log_time_ns)``. It is the
-    channel's native one: foxglove.Channel.log's own checks cost as much again per call,
-    ~2N times a tick."""
+    channel's native one: foxglove.Channel.log's own checks cost ≈ 0.4 of ≈ 2.4 µs per
+    message (tools/bench_writers.py), ~2N times a tick."""
     return foxglove.Channel(topic, schema=schema, message_encoding="json", context=ctx).base.log
 
 

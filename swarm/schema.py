@@ -181,8 +181,8 @@ SPEC = _table("a topology file", {
         "radius": _positive("circle: radius", None, MAX_POSITION_M, unit="m"),
         "spacing": _positive("line, wedge, grid: distance between neighbours", None,
                              MAX_POSITION_M, unit="m"),
-        "angle_deg": _num("wedge: each arm's angle from -x (default: 45)", None, 0.0, 90.0,
-                          open_low=True, unit="degrees"),
+        "angle_deg": _num("wedge: each arm's angle from -x, 45 if not given", None, 0.0,
+                          90.0, open_low=True, unit="degrees"),
         "columns": Key("integer", "grid: robots per row (default: about sqrt(n))", None, 1,
                        MAX_ROBOT_ID),
         "topology": _choice("who listens to whom (instead of [[edges]]): chain, star "

@@ -14,9 +14,10 @@ For each N (a chain 0 <- 1 <- ... <- N-1, tracking reference, dt = 0.01 s):
           reading through transport.Inbox — but no control, no relay of broadcasts and
           no logging: the floor the emulator can approach. Measured twice, each in a
           process of its own: with zenoh's runtimes as a run sets them (the world's
-          zenoh defaults, each robot's runtimes on one worker: agents.robot.ROBOT_RUNTIME;
+          zenoh defaults, each robot's runtimes handed to zenoh's app runtime:
+          agents.robot.ROBOT_RUNTIME;
           ``floor``), and with zenoh's defaults in every process (``floor0``: the floor
-          of the rounds before robots ran on one worker, docs/PERFORMANCE.md);
+          of the rounds before, docs/PERFORMANCE.md);
 - run:    the emulator (swarm.launcher.serve: world + one process per robot).
 It prints ticks/s, the real-time factor, run/floor and run/engine, the time from launch
 to the first tick and the robots' memory: PSS (proportional set size: the shared pages
@@ -47,6 +48,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from cpu_per_tick import cpu_s  # tools/: this script's folder
+
 from agents.robot import ROBOT_RUNTIME
 from swarm import messages as m
 from swarm import security
@@ -59,7 +62,6 @@ from swarm.scenarios import chain
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_RUNTIME = "()"  # zenoh's own runtimes (six worker threads) in every process
-CLOCK_TICK_S = 1.0 / os.sysconf("SC_CLK_TCK")
 
 
 # ----------------------------------------------------------------------------- the floor
@@ -92,12 +94,6 @@ def wait_tokens(node: t.Node, keys: t.Keys, n: int, timeout: float) -> None:
         if time.monotonic() > deadline:
             raise RuntimeError("bare robots not alive")
         time.sleep(0.01)
-
-
-def cpu_s(pid: int) -> float:
-    """User + system CPU seconds of a live process so far (/proc/PID/stat)."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) * CLOCK_TICK_S
 
 
 def bare(n: int, ticks: int) -> dict:
@@ -162,7 +158,7 @@ def bare(n: int, ticks: int) -> dict:
 def floor(n: int, ticks: int, defaults: bool) -> dict:
     """:func:`bare` in a fresh process (zenoh reads its runtime settings once per process):
     zenoh's runtimes as a run sets them, or zenoh's defaults everywhere (``defaults``)."""
-    env = {k: v for k, v in os.environ.items() if k != "ZENOH_RUNTIME"}
+    env = dict(os.environ)  # a ZENOH_RUNTIME the user set reaches the run's processes too
     if defaults:
         env["ZENOH_RUNTIME"] = DEFAULT_RUNTIME
     out = subprocess.run([sys.executable, __file__, "--floor-child", str(n), str(ticks)],

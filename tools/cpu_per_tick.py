@@ -84,14 +84,16 @@ def main() -> None:
     marks: dict[int, tuple[float, float, dict[int, float]]] = {}
 
     def progress(k: int, _total: int) -> None:
-        if k in (100, last):
-            marks[k] = (time.monotonic(), time.process_time(),
-                        {pid: cpu_s(pid) for pid in descendants(os.getpid())})
+        if k in (100, last):  # the processes found first, so that the scan is not timed
+            pids = descendants(os.getpid())
+            marks[k] = (time.monotonic(), time.process_time(), {pid: cpu_s(pid) for pid in pids})
 
     with tempfile.TemporaryDirectory() as tmp:
         outcome = serve(cfg, Path(tmp) / "run.mcap", spawn=True, progress=progress)
-    if outcome.exit_code != 0 or len(marks) != 2:
-        raise SystemExit(f"swarm run failed: {outcome.error}")
+    if outcome.exit_code != 0:
+        raise SystemExit(f"cpu_per_tick: swarm run failed: {outcome.error}")
+    if len(marks) != 2:
+        raise SystemExit(f"cpu_per_tick: the run reported no progress at ticks 100 and {last}")
     (t0, world0, robots0), (t1, world1, robots1) = marks[100], marks[last]
     span = last - 100
     world_us = 1e6 * (world1 - world0) / span

@@ -177,7 +177,7 @@ def test_simulate_names_a_controller_that_cannot_start(plugin, tmp_path):
     code, _, err = finish(cli, timeout=60)
     assert code == 1 and "internal error" not in err and "Traceback" not in err, err
     assert "controller springlaw:Spring could not be built for robot 2: RuntimeError: " \
-           "cannot start" in err
+           "cannot start (at springlaw.py:" in err
 
 
 @pytest.mark.parametrize("law, params, words", [
