@@ -203,6 +203,30 @@ def test_two_swarms_at_once_do_not_see_each_other(tmp_path: Path) -> None:
         assert counters["commands_late"] == 0
 
 
+def test_a_world_that_cannot_start_sends_its_robots_home(tmp_path: Path) -> None:
+    """`swarm world` whose robots do not all join within --wait-s fails (exit 1); the two
+    robots started by hand that did join are told to stop (exit 0, 'the run ended'),
+    instead of leaving by themselves once the world has gone (exit 3)."""
+    from swarm.transport import free_tcp_port
+
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    sets = ["--set", "emulator.barrier_timeout_s=30", "--secret", str(tmp_path / "s")]
+    world = swarm_cli("world", str(TRACKING), "--out", str(tmp_path / "w.mcap"), "--listen",
+                      endpoint, "--no-progress", "--wait-s", "3", *sets)
+    robots = []
+    try:
+        wait_line(world, "world listening on")
+        robots = [swarm_cli("robot", str(TRACKING), "--id", str(i), "--connect", endpoint, *sets)
+                  for i in (0, 1)]
+        code, _, err = finish(world, timeout=60)
+        assert code == 1 and "did not join within 3 s" in err, err
+        ends = [finish(r, timeout=20) for r in robots]
+        assert [e[0] for e in ends] == [0, 0], ends
+        assert all("the run ended" in e[2] for e in ends), ends
+    finally:
+        kill_all([p.pid for p in [world, *robots]])
+
+
 def test_world_and_robots_started_by_hand(tmp_path: Path) -> None:
     from swarm.transport import free_tcp_port
 
