@@ -275,6 +275,27 @@ def world_thread(cfg, tmp_path: Path, endpoint: str, secret: bytes, progress):
     return thread, outcome, listening
 
 
+def run_by_hand(cfg, tmp_path: Path, endpoint: str, progress,
+                robots: dict[int, subprocess.Popen], via: dict[int, str] | None = None):
+    """A secure run of ``cfg``: the world in a thread (:func:`world_thread`), one robot
+    process per robot started by hand into ``robots`` (so that ``progress`` may signal
+    them), every robot stopped at the end. Returns (the world's outcome, exit codes)."""
+    config_json = tmp_path / "config.json"
+    config_json.write_text(json.dumps(cfg.raw))
+    secret_file, secret = tmp_path / "s", security.new_secret()
+    security.write_secret_file(secret_file, secret)
+    thread, outcome, listening = world_thread(cfg, tmp_path, endpoint, secret, progress)
+    try:
+        assert listening.wait(30)
+        robots.update(robots_by_hand(config_json, endpoint, secret_file, tmp_path, via))
+        thread.join(timeout=120)
+        assert not thread.is_alive()
+    finally:
+        codes = stop_all(robots)
+    [result] = outcome
+    return result, codes
+
+
 def stop_all(procs: dict[int, subprocess.Popen]) -> dict[int, int]:
     codes = {}
     for rid, p in procs.items():
@@ -296,10 +317,6 @@ def test_a_cut_connection_reconnects_and_the_run_goes_on(tmp_path: Path, mode: s
     lockstep the world resends what it missed, and the run equals the in-process run bit
     for bit; in realtime the world held robot 2's last command meanwhile."""
     cfg = load_config(TRACKING, ["run.duration_s=5", f"emulator.mode={mode}"])
-    config_json = tmp_path / "config.json"
-    config_json.write_text(json.dumps(cfg.raw))
-    secret_file, secret = tmp_path / "s", security.new_secret()
-    security.write_secret_file(secret_file, secret)
     port = free_tcp_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     proxy = Proxy(port)
@@ -311,19 +328,12 @@ def test_a_cut_connection_reconnects_and_the_run_goes_on(tmp_path: Path, mode: s
             cut_at.append(time.monotonic())
             threading.Timer(2.0, proxy.heal).start()
 
-    thread, outcome, listening = world_thread(cfg, tmp_path, endpoint, secret, progress)
-    robots = {}
     try:
-        assert listening.wait(30)
-        robots = robots_by_hand(config_json, endpoint, secret_file, tmp_path,
-                                via={2: f"tcp/127.0.0.1:{proxy.port}"})
-        thread.join(timeout=90)
-        assert not thread.is_alive()
+        result, codes = run_by_hand(cfg, tmp_path, endpoint, progress, {},
+                                    via={2: f"tcp/127.0.0.1:{proxy.port}"})
     finally:
-        codes = stop_all(robots)
         proxy.close()
     assert cut_at, "the run never reached tick 100"
-    [result] = outcome
     assert result.exit_code == 0, result.error
     assert codes == dict.fromkeys(IDS, 0), codes  # robot 2 did not leave
     counters = result.result.counters
@@ -340,26 +350,14 @@ def test_a_stalled_robot_is_held_then_taken_back(tmp_path: Path) -> None:
     recovers."""
     cfg = load_config(TRACKING, ["run.duration_s=30", "emulator.on_timeout=hold",
                                  "emulator.barrier_timeout_s=2"])
-    config_json = tmp_path / "config.json"
-    config_json.write_text(json.dumps(cfg.raw))
-    secret_file, secret = tmp_path / "s", security.new_secret()
-    security.write_secret_file(secret_file, secret)
-    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
     robots: dict[int, subprocess.Popen] = {}
 
     def progress(k: int, total: int) -> None:
         if k in (300, 800):
             os.kill(robots[3].pid, signal.SIGSTOP if k == 300 else signal.SIGCONT)
 
-    thread, outcome, listening = world_thread(cfg, tmp_path, endpoint, secret, progress)
-    try:
-        assert listening.wait(30)
-        robots.update(robots_by_hand(config_json, endpoint, secret_file, tmp_path))
-        thread.join(timeout=120)
-        assert not thread.is_alive()
-    finally:
-        codes = stop_all(robots)
-    [result] = outcome
+    result, codes = run_by_hand(cfg, tmp_path, f"tcp/127.0.0.1:{free_tcp_port()}", progress,
+                                robots)
     assert result.exit_code == 0, result.error
     assert codes == dict.fromkeys(IDS, 0)
     events = [text for _, _, text in iter_json_log(tmp_path / "run.mcap")]
@@ -376,11 +374,6 @@ def test_a_stall_resends_only_to_the_robot_that_is_silent(tmp_path: Path) -> Non
     barrier waits on it, the others' reports are already in, so only robot 0 gets its
     Sensor again (every 0.5 s: about three times), not every robot after it."""
     cfg = load_config(TRACKING, ["run.duration_s=5"])
-    config_json = tmp_path / "config.json"
-    config_json.write_text(json.dumps(cfg.raw))
-    secret_file, secret = tmp_path / "s", security.new_secret()
-    security.write_secret_file(secret_file, secret)
-    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
     robots: dict[int, subprocess.Popen] = {}
     resume = threading.Timer(1.6, lambda: os.kill(robots[0].pid, signal.SIGCONT))
 
@@ -389,18 +382,11 @@ def test_a_stall_resends_only_to_the_robot_that_is_silent(tmp_path: Path) -> Non
             os.kill(robots[0].pid, signal.SIGSTOP)
             resume.start()
 
-    thread, outcome, listening = world_thread(cfg, tmp_path, endpoint, secret, progress)
-    try:
-        assert listening.wait(30)
-        robots.update(robots_by_hand(config_json, endpoint, secret_file, tmp_path))
-        thread.join(timeout=120)
-        assert not thread.is_alive()
+    try:  # stop_all (in run_by_hand) resumes a robot still stopped before it waits
+        result, codes = run_by_hand(cfg, tmp_path, f"tcp/127.0.0.1:{free_tcp_port()}",
+                                    progress, robots)
     finally:
         resume.cancel()
-        if 0 in robots and robots[0].poll() is None:
-            os.kill(robots[0].pid, signal.SIGCONT)  # never leave it stopped
-        codes = stop_all(robots)
-    [result] = outcome
     assert result.exit_code == 0, result.error
     assert codes == dict.fromkeys(IDS, 0)
     assert 1 <= result.result.counters["sensors_resent"] <= 4, result.result.counters
