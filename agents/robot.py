@@ -50,6 +50,12 @@ ROBOT_RUNTIME = ("(rx: (handover: app), tx: (handover: app), acc: (handover: app
                  "net: (handover: app))")
 
 
+def use_robot_runtime() -> None:
+    """Set this process's ZENOH_RUNTIME to :data:`ROBOT_RUNTIME` unless it is set: call it
+    in a robot process before it opens its zenoh session."""
+    os.environ.setdefault("ZENOH_RUNTIME", ROBOT_RUNTIME)
+
+
 class Law:
     """One robot's controller as both logics run it: its in-edges, its law's sizes, and
     a step that turns what the controller returns into the robot's Report, or its
@@ -282,7 +288,7 @@ def run_robot(config: Config, robot_id: int, connect: list[str], run_id: str,
     from swarm.transport import Counters, Keys, Node, receive, zenoh_config
 
     say = say or (lambda text: print(text, file=sys.stderr, flush=True))
-    os.environ.setdefault("ZENOH_RUNTIME", ROBOT_RUNTIME)  # read by zenoh's first session
+    use_robot_runtime()
     instance = int.from_bytes(os.urandom(4), "little") | 1
     realtime = config.emulator.mode == "realtime"
     logic = (RealtimeLogic if realtime else RobotLogic)(config, robot_id, instance)

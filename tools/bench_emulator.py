@@ -50,7 +50,7 @@ from pathlib import Path
 
 from cpu_per_tick import cpu_s  # tools/: this script's folder
 
-from agents.robot import ROBOT_RUNTIME
+from agents.robot import ROBOT_RUNTIME, use_robot_runtime
 from swarm import messages as m
 from swarm import security
 from swarm import transport as t
@@ -67,7 +67,7 @@ DEFAULT_RUNTIME = "()"  # zenoh's own runtimes (six worker threads) in every pro
 # ----------------------------------------------------------------------------- the floor
 def bare_robot(robot: int, endpoint: str, run_id: str) -> None:
     """Child: log in with the secret on stdin; answer each Sensor with one Report."""
-    os.environ.setdefault("ZENOH_RUNTIME", ROBOT_RUNTIME)  # as agents.robot.run_robot
+    use_robot_runtime()  # as agents.robot.run_robot
     secret = security.parse_secret(sys.stdin.readline(), "standard input")
     key = security.message_key(secret, robot)
     keys = t.Keys(run_id)
