@@ -34,7 +34,7 @@ from typing import Any
 import zenoh
 
 from swarm import messages
-from swarm.errors import TransportError, TransportSettingError
+from swarm.errors import TransportError, TransportSettingError, shorten
 
 _RUN_ID = re.compile(r"[A-Za-z0-9_-]{1,64}")
 
@@ -300,6 +300,13 @@ class Node:
             self._session = zenoh.open(self._config)
         except zenoh.ZError as exc:
             raise TransportError(f"cannot open a zenoh session: {_zenoh_reason(exc)}") from None
+        except BaseException as exc:  # zenoh panics (pyo3's PanicException) on a bad
+            runtime = os.environ.get("ZENOH_RUNTIME")  # ZENOH_RUNTIME, at its first session
+            if type(exc).__name__ != "PanicException" or runtime is None:
+                raise
+            raise TransportSettingError(
+                f"the environment's ZENOH_RUNTIME={shorten(runtime)!r} is not one zenoh "
+                f"takes ({shorten(str(exc), 200)}); unset it for zenoh's defaults") from None
         return self
 
     def __enter__(self) -> Node:

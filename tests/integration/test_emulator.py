@@ -301,6 +301,20 @@ def test_robots_run_zenoh_on_its_app_runtime_unless_the_user_says(
     assert formation_report(log)["complete"]
 
 
+def test_a_zenoh_runtime_zenoh_refuses_is_a_clear_error(tmp_path: Path,
+                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    """zenoh panics on a ZENOH_RUNTIME it cannot parse: `swarm run` says which setting is
+    wrong (exit 2, no traceback) and leaves no log behind."""
+    monkeypatch.setenv("ZENOH_RUNTIME", "garbage((")
+    monkeypatch.delenv("RUST_BACKTRACE", raising=False)
+    cli = swarm_cli("run", str(TRACKING), "--out", str(tmp_path / "r.mcap"), "--no-progress",
+                    "--set", "run.duration_s=1")
+    code, _, err = finish(cli, timeout=60)
+    assert code == 2, err
+    assert "error: the environment's ZENOH_RUNTIME='garbage((' is not one zenoh takes" in err
+    assert "Traceback" not in err and list(tmp_path.iterdir()) == []
+
+
 @pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_interrupt_finalises_the_log(tmp_path: Path, sig: int, code: int) -> None:
     proc, robots, log = start_running(tmp_path)
