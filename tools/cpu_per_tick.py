@@ -28,6 +28,7 @@ import time
 from pathlib import Path
 
 from swarm.config import apply_overrides, config_from_dict, load_config
+from swarm.errors import SwarmError
 from swarm.launcher import serve
 from swarm.scenarios import chain
 
@@ -62,21 +63,32 @@ def cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) * CLOCK_TICK_S
 
 
+def count(text: str) -> int:
+    """An argparse type: an integer >= 1."""
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"found {value}, expected an integer >= 1")
+    return value
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("config", nargs="?", default=str(ROOT / "configs" /
                                                          "hexagon_tracking.toml"))
-    parser.add_argument("--chain", type=int, metavar="N", default=None,
+    parser.add_argument("--chain", type=count, metavar="N", default=None,
                         help="run a chain of N robots (swarm.scenarios.chain) instead")
     parser.add_argument("--set", action="append", default=None,
                         help="dotted.key=value (default: run.duration_s=40)")
     args = parser.parse_args()
     sets = args.set or ["run.duration_s=40"]
-    if args.chain is not None:
-        name = f"chain{args.chain}"
-        cfg = config_from_dict(apply_overrides(chain(args.chain), sets, name), name)
-    else:
-        cfg = load_config(Path(args.config), sets)
+    try:
+        if args.chain is not None:
+            name = f"chain{args.chain}"
+            cfg = config_from_dict(apply_overrides(chain(args.chain), sets, name), name)
+        else:
+            cfg = load_config(Path(args.config), sets)
+    except SwarmError as exc:
+        raise SystemExit(f"cpu_per_tick: {exc}") from None
     ticks = cfg.run.ticks
     if ticks < 300:
         raise SystemExit("cpu_per_tick: needs at least 300 ticks (run.duration_s)")

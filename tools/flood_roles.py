@@ -21,6 +21,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from cpu_per_tick import count  # tools/: this script's folder
+
 from agents.robot import ROBOT_RUNTIME
 from swarm.transport import free_tcp_port
 
@@ -95,7 +97,7 @@ def one_run(handed_over: str) -> bool:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--runs", type=int, default=8, help="runs per case (default 8)")
+    parser.add_argument("--runs", type=count, default=8, help="runs per case (default 8)")
     args = parser.parse_args()
     print(f"runtimes handed over: ZENOH_RUNTIME={ROBOT_RUNTIME}")
     for case in CASES:
