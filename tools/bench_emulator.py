@@ -48,7 +48,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from cpu_per_tick import cpu_s  # tools/: this script's folder
+from cpu_per_tick import count, cpu_s  # tools/: this script's folder
 
 from agents.robot import ROBOT_RUNTIME, use_robot_runtime
 from swarm import messages as m
@@ -256,14 +256,14 @@ def ticks_for(n: int, ticks: int) -> int:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--robots", type=int, nargs="+", default=[6, 20, 50, 100, 200])
-    parser.add_argument("--ticks", type=int, default=2000)
+    parser.add_argument("--robots", type=count, nargs="+", default=[6, 20, 50, 100, 200])
+    parser.add_argument("--ticks", type=count, default=2000)
     parser.add_argument("--no-paper", action="store_true", help="skip the paper case")
-    parser.add_argument("--floors", type=int, metavar="R", default=0,
+    parser.add_argument("--floors", type=count, metavar="R", default=0,
                         help="only alternate R floor0 and R floor runs per N")
-    parser.add_argument("--security-ab", type=int, metavar="R", default=0,
+    parser.add_argument("--security-ab", type=count, metavar="R", default=0,
                         help="only alternate R secure and R insecure runs per N")
-    parser.add_argument("--recorder-ab", type=int, metavar="R", default=0,
+    parser.add_argument("--recorder-ab", type=count, metavar="R", default=0,
                         help="only alternate R runs recording every tick and R recording "
                         "none per N")
     parser.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
