@@ -555,7 +555,7 @@ def _build(data: dict[str, Any], name: str) -> Config:
     if leader is not None and leader not in seen:
         c.err("run.leader", f"unknown robot {leader} (robots are {id_range})")
         leader = None
-    if leader is None and robots and not leader_given:
+    if leader is None and robots and not leader_given and (edges or not c.problems):
         roots = [rid for rid in ids if rid not in targets]
         if len(roots) != 1:
             found = f"robots {roots} have no in-edges" if roots else "every robot has an in-edge"
@@ -572,7 +572,7 @@ def _build(data: dict[str, Any], name: str) -> Config:
         depth = bfs_depths(len(ids), index[leader],
                            [(index[e.source], index[e.target]) for e in edges])
         lost = [ids[k] for k, d in enumerate(depth) if d is None]
-        if lost:
+        if lost and (edges or not c.problems):  # no edges at all: already said why
             c.err("edges", f"robots {lost} are unreachable from the leader {leader}; expected "
                   "a directed spanning tree rooted at the leader")
 

@@ -106,6 +106,20 @@ def test_formation_mistakes_are_named(extra, needle):
     assert needle in str(err.value), str(err.value)
 
 
+@pytest.mark.parametrize("run", [{}, {"leader": 0}], ids=["leader-inferred", "leader-given"])
+def test_a_formation_mistake_is_said_once(run):
+    """A topology whose offsets cannot be derived leaves no edges: the mistake is the one
+    error, not followed by 'run.leader: missing and ambiguous' or 'robots ... are
+    unreachable from the leader', which only follow from it."""
+    data = base(n=4, formation={"shape": "polygon", "side": 2.0, "angle_deg": 45.0,
+                                "topology": "chain"})
+    data["run"].update(run)
+    with pytest.raises(ConfigError) as err:
+        config_from_dict(data, "f.toml")
+    assert err.value.problems == ["f.toml: formation.angle_deg: found 45, not used by shape "
+                                  "polygon (it takes side)"]
+
+
 def test_targets_for_some_robots_only_or_with_a_shape_are_refused():
     data = base(n=3, formation={"topology": "chain", "shape": "line", "spacing": 1.0})
     data["robots"][1]["target"] = [1.0, 0.0]
